@@ -1,0 +1,52 @@
+"""Checkpoints written so that nothing already on disk is ever lost.
+
+A checkpoint is written to a temporary file beside its destination, flushed to
+disk, and renamed over it; a crash at any moment leaves either the old file or
+the new one, never a torn one.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+
+def save_atomically(payload, path: str | os.PathLike) -> None:
+    """``torch.save`` ``payload`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as file:
+            torch.save(payload, file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, unreadable, or not what the caller needs."""
+
+
+def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> dict:
+    """Load a checkpoint written by this package; ``kind`` checks what it holds (e.g. its task)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:  # torch raises many types for a corrupt file
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a leakyrnn checkpoint "
+                              f"({type(error).__name__})") from None
+    if not isinstance(payload, dict) or "config" not in payload or "model" not in payload:
+        raise CheckpointError(f"checkpoint {path} is not a leakyrnn training checkpoint")
+    if kind is not None and payload["config"].get("task") != kind:
+        raise CheckpointError(f"checkpoint {path} holds a {payload['config'].get('task')!r} network, "
+                              f"but a {kind!r} network is needed")
+    return payload

@@ -1,0 +1,209 @@
+"""The fully recurrent leaky-integrator network of the thesis, as an ``nn.Module``."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from . import tau_floor
+from .activations import Activation, get_activation
+from .functional import leaky_integrator
+
+
+def _check_positive(name: str, value, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        allowed = "a finite positive number" + (" or None" if allow_none else "")
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+def _check_count(name: str, value, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+class LeakyRNN(nn.Module):
+    r"""A fully recurrent network of leaky-integrator neurons, (2.11)-(2.14).
+
+    The N = n_input + n_hidden + n_output neurons form one vector ordered
+    ``[inputs | hidden | outputs]``.  Every step of length ``dt``
+
+    .. math::
+        x(k) = W y(k), \qquad
+        y(k+1) = (1 - dt/\tau)\, y(k) + (dt/\tau)\,(\sigma(x(k)) + I(k)),
+
+    where only input neurons receive the external input I.  Input neurons have
+    no incoming weights and a fixed τ: their rows of ``W`` and their entries of
+    ``tau`` are never trained.  Gradients come from the exact discrete adjoint
+    (:class:`leakyrnn.functional.LeakyIntegratorBPTT`).
+
+    Args:
+        n_input, n_hidden, n_output: neuron counts.
+        dt: the Euler step (the thesis uses 1 for the figure 8, 0.01 s for the biped).
+        activation: ``"sigmoid"``, ``"scaled_sigmoid"``, ``"linear"``, ``"relu"``, an
+            :class:`~leakyrnn.Activation`, or a pair ``(σ, σ')`` of callables.
+        tau_init: the initial time constant of every neuron.
+        tau_min: the floor τ is projected to after every optimizer step (3.9).
+        grad_threshold: error-gradient normalisation (4.9) in the backward; None = off.
+        batch_first: inputs and outputs are (B, T, F) instead of (T, B, F).
+        init_range: W starts uniform in ±init_range (input rows zero).
+        generator: the ``torch.Generator`` that draws the initial W (reproducible runs).
+
+    Attributes:
+        W: the (N, N) connection matrix, ``W[i, j]`` the weight from neuron j to i.
+        tau: the (N,) time constants.
+    """
+
+    def __init__(self, n_input: int, n_hidden: int, n_output: int, *, dt: float,
+                 activation: str | Activation | tuple = "sigmoid", tau_init: float = 1.0,
+                 tau_min: float = 0.05, grad_threshold: float | None = None,
+                 batch_first: bool = False, init_range: float = 0.1,
+                 generator: torch.Generator | None = None, device=None, dtype=None):
+        super().__init__()
+        _check_count("n_input", n_input, 0)
+        _check_count("n_hidden", n_hidden, 0)
+        _check_count("n_output", n_output, 1)
+        _check_positive("dt", dt)
+        _check_positive("tau_min", tau_min)
+        _check_positive("tau_init", tau_init)
+        if grad_threshold == math.inf:
+            grad_threshold = None  # "off", as in the thesis's tables
+        _check_positive("grad_threshold", grad_threshold, allow_none=True)
+        _check_positive("init_range", init_range)
+        if tau_init < tau_min:
+            raise ValueError(f"tau_init ({tau_init}) must be >= tau_min ({tau_min})")
+        self.n_input, self.n_hidden, self.n_output = n_input, n_hidden, n_output
+        self.dt = float(dt)
+        self.activation = get_activation(activation)
+        self.tau_init, self.tau_min = float(tau_init), float(tau_min)
+        self.grad_threshold = grad_threshold
+        self.batch_first = batch_first
+        self.init_range = float(init_range)
+        n = self.n_neurons
+        factory = {"device": device, "dtype": dtype}
+        self.W = nn.Parameter(torch.empty(n, n, **factory))
+        self.tau = nn.Parameter(torch.empty(n, **factory))
+        trainable_rows = torch.ones(n, dtype=torch.bool, device=device)
+        trainable_rows[:n_input] = False
+        self.register_buffer("trainable_neurons", trainable_rows, persistent=False)
+        self.reset_parameters(generator)
+        tau_floor.enrol(self)
+
+    @property
+    def n_neurons(self) -> int:
+        return self.n_input + self.n_hidden + self.n_output
+
+    @property
+    def output_slice(self) -> slice:
+        return slice(self.n_input + self.n_hidden, self.n_neurons)
+
+    @property
+    def hidden_slice(self) -> slice:
+        return slice(self.n_input, self.n_input + self.n_hidden)
+
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """W uniform in ±init_range with zero input rows; every τ = tau_init."""
+        with torch.no_grad():
+            weights = torch.rand(self.W.shape, generator=generator, dtype=self.W.dtype)
+            self.W.copy_((2 * weights - 1) * self.init_range)
+            self.W[: self.n_input] = 0
+            self.tau.fill_(self.tau_init)
+
+    @torch.no_grad()
+    def project_tau_(self) -> None:
+        """(3.9): τ ← max(τ, τ_min).  Runs by itself after every optimizer step."""
+        self.tau.clamp_(min=self.tau_min)
+
+    def initial_state(self, batch_size: int, output: torch.Tensor | None = None) -> torch.Tensor:
+        """y(0): zeros, with the output neurons at ``output`` ((B, n_output) or (n_output,)) if given.
+
+        The biped network starts its outputs at the first target sample (SPEC §1).
+        """
+        y0 = self.W.new_zeros(batch_size, self.n_neurons)
+        if output is not None:
+            y0[:, self.output_slice] = output
+        return y0
+
+    def effective_weight(self, connectivity: torch.Tensor | None = None) -> torch.Tensor:
+        """W with the input rows cut (and ``connectivity`` multiplied in, for dropout)."""
+        weight = self.W * self.trainable_neurons.unsqueeze(1).to(self.W.dtype)
+        if connectivity is not None:
+            if connectivity.shape != weight.shape:
+                raise ValueError(f"connectivity must have shape {tuple(weight.shape)}, "
+                                 f"got {tuple(connectivity.shape)}")
+            weight = weight * connectivity.to(weight.dtype)
+        return weight
+
+    def effective_tau(self) -> torch.Tensor:
+        """τ, detached for the input neurons and floored at τ_min as a safety net."""
+        tau = torch.where(self.trainable_neurons, self.tau, self.tau.detach())
+        return tau.clamp(min=self.tau_min)
+
+    def _time_major_inputs(self, inputs: torch.Tensor) -> tuple[torch.Tensor, bool]:
+        if not isinstance(inputs, torch.Tensor):
+            raise TypeError(f"inputs must be a torch.Tensor, got {type(inputs).__name__}")
+        if inputs.dtype != self.W.dtype:
+            raise TypeError(f"inputs have dtype {inputs.dtype} but the network is {self.W.dtype}; "
+                            f"convert one of them (e.g. inputs.to({self.W.dtype}))")
+        if inputs.device != self.W.device:
+            raise ValueError(f"inputs are on {inputs.device} but the network is on {self.W.device}")
+        if inputs.dim() not in (2, 3) or inputs.shape[-1] != self.n_input:
+            layout = "(B, T, n_input)" if self.batch_first else "(T, B, n_input)"
+            raise ValueError(f"inputs must be {layout} or unbatched (T, n_input) with "
+                             f"n_input = {self.n_input}, got shape {tuple(inputs.shape)}")
+        if inputs.shape[-2 if inputs.dim() == 2 else (1 if self.batch_first else 0)] == 0:
+            raise ValueError("inputs must have at least one time step")
+        unbatched = inputs.dim() == 2
+        if unbatched:
+            inputs = inputs.unsqueeze(1)
+        elif self.batch_first:
+            inputs = inputs.transpose(0, 1)
+        return inputs.contiguous(), unbatched
+
+    def _check_y0(self, y0: torch.Tensor | None, batch_size: int, unbatched: bool) -> torch.Tensor:
+        if y0 is None:
+            return self.initial_state(batch_size)
+        if unbatched and y0.dim() == 1:
+            y0 = y0.unsqueeze(0)
+        if y0.shape != (batch_size, self.n_neurons) or y0.dtype != self.W.dtype:
+            raise ValueError(f"y0 must be a {self.W.dtype} tensor of shape ({batch_size}, "
+                             f"{self.n_neurons}), got {y0.dtype} {tuple(y0.shape)}")
+        return y0
+
+    def states(self, inputs: torch.Tensor, y0: torch.Tensor | None = None, *,
+               connectivity: torch.Tensor | None = None) -> torch.Tensor:
+        """Every neuron's trajectory y(0..T): (T+1, B, N), or (B, T+1, N) with batch_first."""
+        time_major, unbatched = self._time_major_inputs(inputs)
+        y0 = self._check_y0(y0, time_major.shape[1], unbatched)
+        trajectory = leaky_integrator(self.effective_weight(connectivity), self.effective_tau(),
+                                      time_major, y0, self.dt, self.activation,
+                                      self.grad_threshold)
+        trajectory = torch.cat([y0.unsqueeze(0), trajectory])
+        if unbatched:
+            return trajectory.squeeze(1)
+        return trajectory.transpose(0, 1) if self.batch_first else trajectory
+
+    def forward(self, inputs: torch.Tensor, y0: torch.Tensor | None = None, *,
+                connectivity: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Run the network over ``inputs``; ``inputs[k]`` is the external input during step k.
+
+        Returns ``(outputs, final_state)``: ``outputs[k]`` is the output neurons'
+        activation after step k, (T, B, n_output) (batch_first: (B, T, n_output));
+        ``final_state`` is y(T) of every neuron, (B, N).
+        """
+        trajectory = self.states(inputs, y0, connectivity=connectivity)
+        time_axis = 1 if self.batch_first and trajectory.dim() == 3 else 0
+        after_steps = trajectory.narrow(time_axis, 1, trajectory.shape[time_axis] - 1)
+        return after_steps[..., self.output_slice], trajectory.select(time_axis, -1)
+
+    def extra_repr(self) -> str:
+        text = (f"{self.n_input}, {self.n_hidden}, {self.n_output}, dt={self.dt:g}, "
+                f"activation={self.activation!r}, tau_init={self.tau_init:g}, tau_min={self.tau_min:g}")
+        if self.grad_threshold is not None:
+            text += f", grad_threshold={self.grad_threshold:g}"
+        if self.batch_first:
+            text += ", batch_first=True"
+        return text

@@ -1,0 +1,51 @@
+"""train.py end to end on a short run: curves, summary.json, checkpoint.pt, clear flag errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import train  # noqa: E402
+
+
+def test_short_figure8_run_writes_its_results(tmp_path):
+    logdir = tmp_path / "run"
+    assert train.main(["--epochs", "60", "--lr", "0.3", "--eval-every", "20", "--plot-every", "60",
+                       "--logdir", str(logdir), "--no-progress"]) == 0
+    summary = json.loads((logdir / "summary.json").read_text())
+    assert summary["epochs_run"] == 60 and summary["diverged"] is False
+    assert summary["best_train_error"] < 5.3  # the untrained network scores 5.33 at seed 0
+    assert summary["config"]["lr"] == 0.3
+    checkpoint = torch.load(logdir / "checkpoint.pt", weights_only=False)
+    assert checkpoint["epoch"] == 60 and "W" in checkpoint["model"]
+    assert any(p.name.startswith("events.out.tfevents") for p in logdir.iterdir())
+
+
+def test_an_existing_run_is_never_overwritten(tmp_path):
+    logdir = tmp_path / "run"
+    for _ in range(2):
+        train.main(["--epochs", "2", "--logdir", str(logdir), "--no-progress"])
+    assert (tmp_path / "run" / "summary.json").exists() and (tmp_path / "run-2" / "summary.json").exists()
+
+
+def test_default_logdir_is_named_from_the_flags():
+    config = train.TrainConfig(lr=0.3, grad_threshold=10.0)
+    assert train.run_name(config) == "lr0.3_sigmoid_h30_grad-threshold10_seed0"
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--epochs", "0"], "--epochs: must be a finite positive number"),
+    (["--lr", "-1"], "--lr: must be a finite positive number"),
+    (["--dt", "abc"], "--dt: expected a float"),
+    (["--activation", "tanh"], "--activation: invalid choice"),
+])
+def test_bad_flags_get_one_line_and_exit_status_2(flags, message):
+    result = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags],
+                            capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
