@@ -1,0 +1,65 @@
+"""Gradient descent with momentum, equations (3.11)-(3.12) of the thesis."""
+
+from __future__ import annotations
+
+import torch
+from torch.optim.optimizer import Optimizer, ParamsT
+
+
+class Momentum(Optimizer):
+    r"""Gradient descent with the thesis's momentum rule (3.11)-(3.12).
+
+    For every parameter p (the weights w_ij and the time constants τ_i alike)
+    with gradient g(t) = ∂E/∂p:
+
+    .. math::
+        Δ(t) = -(1 - a)\, c\, g(t) + a\, Δ(t-1), \qquad Δ(0) = 0, \qquad p ← p + Δ(t)
+
+    with learning constant ``c = lr`` and momentum constant ``a = momentum``.
+    ``momentum = 0`` is plain gradient descent (2.22)-(2.23).
+
+    Relation to :class:`torch.optim.SGD`: ``Momentum(params, lr=c, momentum=a)``
+    takes exactly the same steps as ``SGD(params, lr=(1 - a) * c, momentum=a)``
+    (dampening 0, no Nesterov), from the first step on.  SGD's buffer is
+    b(t) = a b(t-1) + g(t) with b(1) = g(1), and Δ(t) = -(1 - a) c b(t).
+    The look-alike ``SGD(lr=c, momentum=a, dampening=a)`` is *not* the same rule:
+    SGD does not dampen its first buffer (b(1) = g(1)), so its first step is
+    -c g(1) instead of -(1 - a) c g(1), and the difference -a^t c g(1) in Δ(t)
+    decays but never vanishes.
+
+    Args:
+        params: iterable of parameters or dicts defining parameter groups.
+        lr: the learning constant c ≥ 0.
+        momentum: the momentum constant a, 0 ≤ a < 1.
+
+    State per parameter: ``state[p]["delta"]``, the last step Δ(t).
+    """
+
+    def __init__(self, params: ParamsT, lr: float, momentum: float) -> None:
+        if not lr >= 0.0:
+            raise ValueError(f"lr (the learning constant c) must be >= 0, got {lr}")
+        if not 0.0 <= momentum < 1.0:
+            raise ValueError(f"momentum (the constant a) must satisfy 0 <= a < 1, got {momentum}")
+        super().__init__(params, {"lr": lr, "momentum": momentum})
+
+    @torch.no_grad()
+    def step(self, closure=None):
+        """Take one step (3.11)-(3.12); return the closure's loss, if a closure is given."""
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        for group in self.param_groups:
+            learning_constant, momentum = group["lr"], group["momentum"]
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                if p.grad.is_sparse:
+                    raise RuntimeError("Momentum does not support sparse gradients")
+                state = self.state[p]
+                if not state:
+                    state["delta"] = torch.zeros_like(p, memory_format=torch.preserve_format)  # Δ(0) = 0
+                delta = state["delta"]
+                delta.mul_(momentum).add_(p.grad, alpha=-(1.0 - momentum) * learning_constant)  # (3.11)
+                p.add_(delta)
+        return loss
