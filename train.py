@@ -1,11 +1,15 @@
-"""Train a leaky-integrator network by exact BPTT.
+"""Train leaky-integrator networks by exact BPTT, one run or a comparison grid.
 
-    python train.py                                  # the thesis's figure-8 baseline, c = 1
-    python train.py --task figure8 --epochs 20000 --lr 1
-    tensorboard --logdir runs                        # overlay every run's curves
+    python train.py                                   # the thesis's figure-8 baseline: gradient descent, c = 1
+    python train.py --epochs 20000 --optimizer momentum --momentum 0,0.1,0.4,0.5,0.9
+    python train.py --lr 0.1,0.3,1,3,10               # a grid: one run each, one folder, one report
+    tensorboard --logdir runs                         # overlay every run's curves
 
-Each run writes TensorBoard curves, summary.json and checkpoint.pt into its log
-directory (by default a name under runs/ built from the flags).
+Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
+into its directory (by default a name under runs/ built from the flags).  A
+grid also writes comparison.png (the runs' curves overlaid) and table.md.
+Flags marked LIST take comma-separated values; a LIST flag with several values
+makes a grid.  --resume continues the run (or grid) in --logdir.
 """
 
 from __future__ import annotations
@@ -13,105 +17,216 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 import torch
 
 from leakyrnn.activations import ACTIVATION_NAMES
+from leakyrnn.checkpoint import CheckpointError
+from leakyrnn.grid import expand_grid, label_of, write_report
 from leakyrnn.tasks import figure8_task
-from leakyrnn.training import TrainConfig, fit
+from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, parse_dropout
 
 TASKS = {"figure8": figure8_task}
+TASK_DEFAULTS = {"figure8": {}}
 
 
-def positive(kind):
+def number(kind, low=0.0, low_inclusive=False, high=math.inf, none_words=()):
+    """An argparse type: a finite ``kind`` in the interval, or None for one of ``none_words``."""
+    interval = f"{'[' if low_inclusive else '('}{low:g}, {high:g})"
+
     def parse(text: str):
+        if text.lower() in none_words:
+            return None
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"must be a finite positive number, got {text!r}")
+        inside = (value >= low if low_inclusive else value > low) and value < high
+        if not (math.isfinite(value) and inside):
+            allowed = f"a finite number in {interval}" + (f" or {'/'.join(none_words)}" if none_words else "")
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}")
         return value
-    parse.__name__ = f"positive {kind.__name__}"
+
+    parse.__name__ = kind.__name__
     return parse
 
 
-def threshold(text: str):
-    if text.lower() in ("none", "inf", "off"):
-        return None
-    return positive(float)(text)
+def choice(names):
+    def parse(text: str):
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"invalid choice {text!r} (choose from {', '.join(names)})")
+        return text
+    return parse
+
+
+def dropout(text: str):
+    try:
+        parse_dropout(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def listing(parse):
+    """A LIST flag: comma-separated values, each parsed by ``parse``."""
+    def parse_list(text: str):
+        items = text.split(",")
+        if any(not item.strip() for item in items):
+            raise argparse.ArgumentTypeError(f"malformed list {text!r}: empty item")
+        return [parse(item.strip()) for item in items]
+    return parse_list
+
+
+positive_float = number(float)
+positive_int = number(int)
+off = ("none", "inf", "off")
+
+# Settings a grid may vary: flag → parser of one value.
+GRID_FLAGS = {
+    "lr": positive_float, "optimizer": choice(OPTIMIZERS), "momentum": number(float, 0, True, 1),
+    "dbd_lambda": number(float, 0, True), "dbd_phi": number(float, 0, True, 1.0000001),
+    "dbd_theta": number(float, 0, True, 1), "error_cap": number(float, none_words=off),
+    "loss": choice(LOSSES), "l1": number(float, 0, True), "l2": number(float, 0, True),
+    "dropout": dropout, "clip_norm": number(float, none_words=off),
+    "activation": choice(ACTIVATION_NAMES), "hidden": positive_int,
+    "tau_min": positive_float, "grad_threshold": number(float, none_words=off),
+    "seed": number(int, 0, True),
+}
+HELP = {
+    "lr": "the learning constant c", "optimizer": "gd (2.22)-(2.23), momentum (3.11), dbd (3.4)-(3.10), adam",
+    "momentum": "momentum constant a (3.11)", "dbd_lambda": "Λ of delta-bar-delta (3.10)",
+    "dbd_phi": "φ, delta-bar-delta's multiplicative decrease", "dbd_theta": "Jacobs' bar-average θ (0 = thesis)",
+    "error_cap": "delta-bar-delta's cap on E in K = Λ min(E, cap); 'none' = no cap",
+    "loss": "mse (2.16) or xent (3.13)", "l1": "Λ of L1 (3.16)", "l2": "Λ of L2 (3.18)",
+    "dropout": "none, random:P (isolate round(P·hidden) neurons each epoch) or groups (3.8)",
+    "clip_norm": "Pascanu's parameter-gradient norm clipping; 'none' = off",
+    "tau_min": "floor of the time constants (3.9)",
+    "grad_threshold": "error-gradient normalisation (4.9) inside the backward; 'none' = off",
+}
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Bad flags get one line on stderr and exit status 2, never a usage dump or a traceback."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     defaults = TrainConfig()
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(TASKS), default=defaults.task)
-    parser.add_argument("--epochs", type=positive(int), default=defaults.epochs)
-    parser.add_argument("--lr", type=positive(float), default=defaults.lr, help="the learning constant c")
-    parser.add_argument("--activation", choices=ACTIVATION_NAMES, default=defaults.activation)
-    parser.add_argument("--hidden", type=positive(int), default=defaults.hidden)
-    parser.add_argument("--dt", type=positive(float), default=defaults.dt,
+    parser.add_argument("--epochs", type=positive_int, default=defaults.epochs)
+    for name, parse in GRID_FLAGS.items():
+        default = TASK_DEFAULTS[defaults.task].get(name, getattr(defaults, name))
+        parser.add_argument("--" + name.replace("_", "-"), dest=name, type=listing(parse), default=None,
+                            metavar="LIST", help=f"{HELP.get(name, '')} (default {default})")
+    parser.add_argument("--dt", type=positive_float, default=None,
                         help="Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
-    parser.add_argument("--tau-init", type=positive(float), default=defaults.tau_init)
-    parser.add_argument("--tau-min", type=positive(float), default=defaults.tau_min,
-                        help="floor of the time constants (3.9)")
-    parser.add_argument("--grad-threshold", type=threshold, default=defaults.grad_threshold,
-                        help="error-gradient normalisation (4.9) threshold; 'none' = off")
-    parser.add_argument("--init-range", type=positive(float), default=defaults.init_range)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--tau-init", type=positive_float, default=defaults.tau_init)
+    parser.add_argument("--init-range", type=positive_float, default=defaults.init_range,
+                        help="initial W uniform in ±this")
+    parser.add_argument("--divergence-factor", type=number(float, 1), default=defaults.divergence_factor,
+                        help="a run whose error exceeds this times its first error has diverged")
     parser.add_argument("--dtype", choices=["float64", "float32"], default=defaults.dtype)
     parser.add_argument("--device", default=defaults.device)
-    parser.add_argument("--eval-every", type=positive(int), default=defaults.eval_every)
-    parser.add_argument("--plot-every", type=positive(int), default=defaults.plot_every)
+    parser.add_argument("--eval-every", type=positive_int, default=defaults.eval_every)
+    parser.add_argument("--plot-every", type=positive_int, default=defaults.plot_every)
+    parser.add_argument("--checkpoint-every", type=positive_int, default=defaults.checkpoint_every)
     parser.add_argument("--logdir", type=Path, default=None,
                         help="default: runs/<task>/<name built from the flags>")
+    parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.resume and args.logdir is None:
+        parser.error("--resume needs --logdir, the directory of the run to continue")
+    if args.device != "cpu" and not args.device.startswith("cuda"):
+        parser.error(f"--device must be 'cpu' or a CUDA device such as 'cuda:0', got {args.device!r}")
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}: this machine has no CUDA device")
+    return args
+
+
+def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]:
+    """The configuration shared by every run, and the settings the grid varies."""
+    task_defaults = TASK_DEFAULTS[args.task]
+    given = {name: getattr(args, name) for name in GRID_FLAGS if getattr(args, name) is not None}
+    single = {name: values[0] for name, values in given.items() if len(values) == 1}
+    varied = {name: values for name, values in given.items() if len(values) > 1}
+    shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
+              if hasattr(args, f.name) and f.name not in GRID_FLAGS}
+    if args.dt is None:
+        shared["dt"] = task_defaults.get("dt", TrainConfig.dt)
+    config = TrainConfig(**{**task_defaults, **shared, **single})
+    return config, varied
 
 
 def run_name(config: TrainConfig) -> str:
-    """A directory name from the flags that differ between comparable runs."""
-    defaults = TrainConfig()
-    parts = [f"lr{config.lr:g}", config.activation, f"h{config.hidden}"]
+    """A directory name from the settings that differ from the defaults."""
+    defaults = replace(TrainConfig(), **TASK_DEFAULTS[config.task])
+    parts = [f"{config.optimizer}_lr{config.lr:g}", config.activation, f"h{config.hidden}"]
     for field in fields(TrainConfig):
-        if field.name in ("task", "epochs", "lr", "activation", "hidden", "seed", "device",
-                          "eval_every", "plot_every"):
+        if field.name in ("task", "epochs", "lr", "optimizer", "activation", "hidden", "seed", "device",
+                          "eval_every", "plot_every", "checkpoint_every"):
             continue
         value = getattr(config, field.name)
         if value != getattr(defaults, field.name):
-            parts.append(f"{field.name.replace('_', '-')}{value:g}" if isinstance(value, float)
-                         else f"{field.name.replace('_', '-')}{value}")
+            shown = f"{value:g}" if isinstance(value, float) else str(value).replace(":", "")
+            parts.append(field.name.replace("_", "-") + shown)
     return "_".join(parts + [f"seed{config.seed}"])
 
 
 def fresh_directory(path: Path) -> Path:
     """``path``, or ``path-2``, ``path-3`` … if it already holds a run (never overwrite one)."""
     candidate, n = path, 1
-    while (candidate / "summary.json").exists() or (candidate / "checkpoint.pt").exists():
+    while candidate.exists() and any(candidate.iterdir()):
         n += 1
         candidate = path.with_name(f"{path.name}-{n}")
     return candidate
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    config = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
-    if config.device != "cpu" and not torch.device(config.device).type == "cuda":
-        print(f"train.py: error: --device must be 'cpu' or a CUDA device, got {config.device!r}",
-              file=sys.stderr)
-        return 2
-    task = TASKS[config.task](config.dt)
-    logdir = fresh_directory(args.logdir or Path("runs") / config.task / run_name(config))
-    summary = fit(config, task, logdir, progress=not args.no_progress)
-    state = "diverged" if summary["diverged"] else "done"
-    print(f"{state}: {summary['epochs_run']} epochs in {summary['wall_time_s']:.1f} s "
-          f"({1e3 * summary['seconds_per_epoch']:.2f} ms/epoch); training error "
+def report(summary: dict, logdir: Path) -> None:
+    state = "diverged (*)" if summary["diverged"] else "done"
+    print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
+          f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch; training error "
           f"{summary['final_train_error']:.4f} (best {summary['best_train_error']:.4f}), test error "
           f"{summary['final_test_error']:.4f} (best {summary['best_test_error']:.4f})")
-    print(f"results in {logdir}/ (summary.json, checkpoint.pt); curves: tensorboard --logdir {logdir.parent}")
-    return 0
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        config, varied = base_config(args)
+        runs = expand_grid(config, varied)
+        task = TASKS[config.task](config.dt)
+        if not varied:
+            logdir = args.logdir if args.resume else fresh_directory(
+                args.logdir or Path("runs") / config.task / run_name(config))
+            summary = fit(config, task, logdir, progress=not args.no_progress, resume=args.resume)
+            report(summary, logdir)
+            print(f"results in {logdir}/ (summary.json, checkpoint.pt); "
+                  f"curves: tensorboard --logdir {logdir.parent}")
+            return 0
+        grid_name = "grid_" + "_".join(f"{name.replace('_', '-')}{','.join(map(str, values))}"
+                                       for name, values in varied.items())
+        grid_dir = args.logdir if args.resume else fresh_directory(
+            args.logdir or Path("runs") / config.task / grid_name)
+        finished = []
+        for settings, run_config in runs:
+            logdir = grid_dir / run_name(run_config)
+            resume = args.resume and (logdir / "checkpoint.pt").exists()
+            summary = fit(run_config, task, logdir, progress=not args.no_progress, resume=resume)
+            report(summary, logdir)
+            finished.append((label_of(settings), logdir))
+        picture, table = write_report(finished, grid_dir, f"{config.task}: {', '.join(varied)}")
+        print(table.read_text())
+        print(f"grid in {grid_dir}/: {picture.name}, {table.name}; curves: tensorboard --logdir {grid_dir}")
+        return 0
+    except (ValueError, TypeError) as error:  # CheckpointError is a ValueError
+        print(f"train.py: error: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -33,19 +33,51 @@ def test_an_existing_run_is_never_overwritten(tmp_path):
     assert (tmp_path / "run" / "summary.json").exists() and (tmp_path / "run-2" / "summary.json").exists()
 
 
+def test_a_grid_writes_one_run_per_value_a_picture_and_a_table(tmp_path):
+    assert train.main(["--epochs", "20", "--lr", "0.1,0.3", "--optimizer", "momentum", "--momentum",
+                       "0,0.5", "--eval-every", "10", "--logdir", str(tmp_path / "grid"),
+                       "--no-progress"]) == 0
+    runs = sorted(p.name for p in (tmp_path / "grid").iterdir() if p.is_dir())
+    assert len(runs) == 4
+    table = (tmp_path / "grid" / "table.md").read_text()
+    assert "lr=0.1, momentum=0.5" in table and table.count("\n| lr=") == 4
+    assert (tmp_path / "grid" / "comparison.png").stat().st_size > 10_000
+
+
 def test_default_logdir_is_named_from_the_flags():
     config = train.TrainConfig(lr=0.3, grad_threshold=10.0)
-    assert train.run_name(config) == "lr0.3_sigmoid_h30_grad-threshold10_seed0"
+    assert train.run_name(config) == "gd_lr0.3_sigmoid_h30_grad-threshold10_seed0"
 
 
 @pytest.mark.parametrize("flags, message", [
-    (["--epochs", "0"], "--epochs: must be a finite positive number"),
-    (["--lr", "-1"], "--lr: must be a finite positive number"),
+    (["--epochs", "0"], "--epochs: must be a finite number in (0, inf)"),
+    (["--lr", "-1"], "--lr: must be a finite number in (0, inf)"),
     (["--dt", "abc"], "--dt: expected a float"),
-    (["--activation", "tanh"], "--activation: invalid choice"),
+    (["--activation", "tanh"], "--activation: invalid choice 'tanh'"),
+    (["--lr", "1,,2"], "malformed list '1,,2'"),
+    (["--momentum", "1.5"], "--momentum: must be a finite number in [0, 1)"),
+    (["--dropout", "random:2"], "dropout must be 'none', 'groups' or 'random:P'"),
+    (["--loss", "xent", "--activation", "relu"], "cross-entropy cost (3.13) needs output activations"),
 ])
 def test_bad_flags_get_one_line_and_exit_status_2(flags, message):
     result = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags],
                             capture_output=True, text=True, cwd=ROOT)
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("flags", [
+    ["--optimizer", "momentum", "--momentum", "0.5"],
+    ["--optimizer", "dbd", "--dbd-lambda", "0.001", "--error-cap", "none"],
+    ["--optimizer", "adam", "--lr", "0.01"],
+    ["--loss", "xent", "--lr", "0.1"],
+    ["--l1", "0.005"], ["--l2", "0.005"],
+    ["--dropout", "random:0.1"], ["--dropout", "groups"],
+    ["--grad-threshold", "10"], ["--clip-norm", "1"],
+])
+def test_every_technique_runs_from_the_command_line(tmp_path, flags):
+    assert train.main(["--epochs", "6", "--eval-every", "3", "--logdir", str(tmp_path / "run"),
+                       "--no-progress", *flags]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["epochs_run"] == 6 and summary["best_train_error"] < 6

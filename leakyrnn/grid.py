@@ -1,0 +1,81 @@
+"""Comparison grids: many runs that differ in a few settings, and their report.
+
+A grid is the Cartesian product of the values given for each setting
+(``{"lr": [0.1, 1.0], "activation": ["sigmoid"]}`` → 2 runs).  Its report is the
+thesis's "performance comparison" figure — every run's training and test error
+curves overlaid — and a markdown table of final and best errors, with a ``*``
+on runs that diverged (as the thesis marks its unstable runs).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from .training import TrainConfig, read_curves  # noqa: E402
+
+
+def expand_grid(base: TrainConfig, values: dict[str, list]) -> list[tuple[dict, TrainConfig]]:
+    """Every combination of ``values`` applied to ``base``: a list of (varied settings, config)."""
+    names = list(values)
+    runs = []
+    for combination in itertools.product(*(values[name] for name in names)):
+        varied = dict(zip(names, combination))
+        runs.append((varied, replace(base, **varied)))
+    return runs
+
+
+def label_of(varied: dict) -> str:
+    return ", ".join(f"{name}={value:g}" if isinstance(value, float) else f"{name}={value}"
+                     for name, value in varied.items()) or "run"
+
+
+def _format(value: float, diverged: bool) -> str:
+    text = "—" if not math.isfinite(value) else f"{value:.4f}"
+    return text + ("*" if diverged else "")
+
+
+def write_report(runs: list[tuple[str, Path]], out_dir: Path, title: str) -> tuple[Path, Path]:
+    """Overlay the runs' curves in ``comparison.png`` and tabulate them in ``table.md``.
+
+    ``runs`` holds (label, run directory) pairs; each directory has the
+    ``curves.csv`` and ``summary.json`` that :func:`leakyrnn.training.fit` writes.
+    """
+    figure, (train_axis, test_axis) = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    rows = ["| run | final train | best train | final test | best test (epoch) | epochs |",
+            "|---|---|---|---|---|---|"]
+    for index, (label, run_dir) in enumerate(runs):
+        summary = json.loads((run_dir / "summary.json").read_text())
+        curves = read_curves(run_dir / "curves.csv")
+        color = f"C{index % 10}"
+        train_axis.plot(curves["epoch"], curves["train_error"], color=color, label=label)
+        test_axis.plot(curves["epoch"], curves["test_error"], color=color, label=label)
+        diverged = summary["diverged"]
+        rows.append(f"| {label} | {_format(summary['final_train_error'], diverged)} "
+                    f"| {_format(summary['best_train_error'], diverged)} "
+                    f"| {_format(summary['final_test_error'], diverged)} "
+                    f"| {_format(summary['best_test_error'], diverged)} ({summary['best_test_epoch']}) "
+                    f"| {summary['epochs_run']} |")
+    for axis, name in ((train_axis, "training"), (test_axis, "test")):
+        axis.set_title(f"{name} error (2.16)")
+        axis.set_xlabel("epoch")
+        axis.set_yscale("log")
+        axis.grid(True, which="both", alpha=0.3)
+    train_axis.set_ylabel("mean error per pattern")
+    test_axis.legend(fontsize=8)
+    figure.suptitle(title)
+    figure.tight_layout()
+    picture, table = out_dir / "comparison.png", out_dir / "table.md"
+    figure.savefig(picture, dpi=110)
+    plt.close(figure)
+    note = "\n\n`*`: the run diverged (stopped early); its best errors are from before it did.\n"
+    table.write_text(f"# {title}\n\n" + "\n".join(rows) + note)
+    return picture, table
