@@ -104,8 +104,13 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
     def backward(ctx, grad_states):
         weight, tau, inputs, states, pre_activations = ctx.saved_tensors
         activation, n_input = ctx.activation, inputs.shape[2]
-        a = ctx.dt / tau
         grad_states = grad_states.contiguous()
+        if ctx.use_kernel:  # the same numbers in one compiled pass (σ, σ' inside the loop)
+            grads = kernels.bptt_backward(weight, tau, inputs, states, pre_activations, grad_states,
+                                          ctx.dt, activation, ctx.grad_threshold)
+            if grads is not None:
+                return (*grads, None, None, None)
+        a = ctx.dt / tau
         a_sigma_prime = a * activation.derivative(pre_activations)
         if ctx.use_kernel:
             z0, deltas, adjoints = kernels.adjoint_recursion(

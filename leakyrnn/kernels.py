@@ -1,26 +1,36 @@
 """Compiled CPU time loops for :mod:`leakyrnn.functional`.
 
-The Euler recursion (2.12)-(2.14) and the adjoint recursion (2.19) are short
-sequential loops over T steps of tiny (B, N) matrix products: written as torch
-ops every step costs several microseconds of dispatch while the arithmetic is a
-fraction of one.  Here the two loops run as numba-compiled functions over
-numpy views of the (contiguous, CPU) torch tensors.
+The Euler recursion (2.12)-(2.14) and the adjoint recursion (2.19) are sequential
+loops over T steps of tiny (B, N) matrix products.  As torch ops every step costs
+several microseconds of dispatch while its arithmetic is a fraction of one.  Here
+the loops run as numba-compiled functions on numpy views of the (contiguous, CPU)
+torch tensors: one BLAS call for the (B, N) x (N, N) product of each step, and the
+elementwise work (σ, σ', the Euler update, the adjoint update) in flat loops over
+the B·N entries of a step, which LLVM vectorises.
 
-- :func:`supports` says whether the kernels can take a call: numba importable,
-  CPU tensors of dtype float32/float64, a built-in activation (matched by
-  ``activation.name``, with ``activation.scale`` the gain or slope), and the
-  kernels not switched off.  Otherwise :mod:`leakyrnn.functional` runs its torch
-  loops, which compute the same numbers.
+- :func:`supports` says whether the kernels can take a call: numba (and the BLAS
+  numba's ``np.dot`` uses, from scipy) importable, CPU tensors of dtype
+  float32/float64, a built-in activation (matched by ``activation.name``, with
+  ``activation.scale`` the gain or slope), and the kernels not switched off.
+  Otherwise :mod:`leakyrnn.functional` runs its torch loops, which compute the same
+  numbers.
 - ``LEAKYRNN_DISABLE_KERNEL=1`` in the environment switches the kernels off;
   :func:`set_enabled` and the context manager :func:`disabled` do it in code.
-- Nothing is compiled at import, not even numba imported: the first call
-  compiles (seconds), and ``cache=True`` keeps the machine code on disk for
-  later processes.
+- Nothing is compiled at import, and numba is not even imported: the first call
+  compiles (seconds), and ``cache=True`` keeps the machine code on disk for later
+  processes.
+- :func:`euler_forward` and :func:`adjoint_recursion` are drop-in replacements of
+  the torch loops of the same names in :mod:`leakyrnn.functional`.
+  :func:`bptt_backward` is the whole backward of
+  :class:`~leakyrnn.functional.LeakyIntegratorBPTT` in one pass: it evaluates σ and
+  σ' inside the adjoint loop and accumulates ∂L/∂a and ∂L/∂I there, instead of the
+  half-dozen full-size torch passes the generic backward makes.
 
-The loops are arranged so that LLVM vectorises the inner loops (axpy form over
-contiguous rows, x = W y accumulated from the rows of Wᵀ), without fastmath, so
-the round-off stays that of ordinary float arithmetic: float64 results agree with
-the torch loops to ~1e-15 relative.
+No fastmath: the arithmetic is ordinary IEEE float arithmetic in the same order as
+the torch loops except inside the BLAS products and sums (as in torch itself).  The
+sigmoid uses an exp of our own (Cody-Waite reduction and a degree-13 Taylor
+polynomial, within ~1 ulp of the C library's, but vectorisable); float64 results
+agree with the torch loops to ~1e-15 relative.
 """
 
 from __future__ import annotations
@@ -32,8 +42,8 @@ import os
 import numpy as np
 import torch
 
-__all__ = ["supports", "euler_forward", "adjoint_recursion", "available", "enabled",
-           "set_enabled", "disabled"]
+__all__ = ["supports", "euler_forward", "adjoint_recursion", "bptt_backward", "available",
+           "enabled", "set_enabled", "disabled"]
 
 # Activation codes inside the kernels.
 _SIGMOID, _LINEAR, _RELU = 0, 1, 2
@@ -42,11 +52,18 @@ _DTYPES = (torch.float32, torch.float64)
 
 _state = {"compiled": None, "import_failed": False, "enabled": True}
 
+# Constants of the exp below (fdlibm's split of ln 2: n * _LN2_HI is exact for |n| < 2^20).
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_EXP_MAX = 709.782712893384   # exp overflows above
+_EXP_MIN = -745.1332191019412  # exp underflows to 0 below
+
 
 # --------------------------------------------------------------------------- switches
 
 def available() -> bool:
-    """True when numba imports (the kernels can be compiled at all)."""
+    """True when numba (with its BLAS) imports, i.e. the kernels can be compiled at all."""
     return _kernels() is not None
 
 
@@ -75,124 +92,237 @@ def disabled():
 
 
 def supports(weight, activation) -> bool:
-    """Whether :func:`euler_forward` / :func:`adjoint_recursion` can run this network."""
+    """Whether the kernels can run a network with this weight and activation."""
     if not enabled():
         return False
     if getattr(activation, "name", None) not in _CODES:
         return False
     if not isinstance(weight, torch.Tensor) or weight.device.type != "cpu" or weight.dtype not in _DTYPES:
         return False
-    if weight.dim() != 2 or weight.shape[0] != weight.shape[1]:
+    if weight.dim() != 2 or weight.shape[0] != weight.shape[1] or weight.shape[0] == 0:
         return False
     scale = getattr(activation, "scale", 1.0)
-    if not isinstance(scale, (int, float)) or not math.isfinite(scale):
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale):
         return False
     return _kernels() is not None
 
 
 # --------------------------------------------------------------------------- the loops
-# Plain Python functions, compiled on first use by _kernels().  Every array is C-contiguous.
+# Plain Python functions, compiled on first use by _kernels() (the helpers first, so
+# that the loops calling them as globals see the compiled versions).  Every array is
+# C-contiguous; "flat" arrays are the B·N entries of one step.
 
-def _forward_loop(weight_t, a, inputs, states, pre_activations, code, scale):
-    """states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a)."""
-    steps, batch, n_input = inputs.shape
-    n = weight_t.shape[0]
-    for k in range(steps):
-        for b in range(batch):
-            y = states[k, b]
-            x = pre_activations[k, b]
-            for i in range(n):
-                x[i] = 0.0
-            for j in range(n):  # x += y_j (row j of Wᵀ): contiguous axpy
-                yj = y[j]
-                wj = weight_t[j]
-                for i in range(n):
-                    x[i] += yj * wj[i]
-            y_next = states[k + 1, b]
-            for i in range(n):
-                xi = x[i]
-                if code == _SIGMOID:
-                    d = scale * (1.0 / (1.0 + math.exp(-xi)))
-                elif code == _LINEAR:
-                    d = scale * xi
-                else:
-                    d = 0.0 if xi <= 0.0 else xi  # NaN propagates, as torch.relu
-                if i < n_input:
-                    d += inputs[k, b, i]
-                # torch.lerp's two-sided formula, for identical rounding
-                ai = a[i]
-                yi = y[i]
-                diff = d - yi
-                if abs(ai) < 0.5:
-                    y_next[i] = yi + ai * diff
-                else:
-                    y_next[i] = d - diff * (1.0 - ai)
+def _exp_neg(x, out, bits):
+    """out[m] = exp(-x[m]) (float64 out, int64 scratch ``bits``), vectorisable, ~1 ulp."""
+    size = x.shape[0]
+    for m in range(size):
+        v = -x[m]
+        w = v
+        if w > 708.0:
+            w = 708.0
+        if w < -708.0:
+            w = -708.0
+        if w != w:
+            w = 0.0  # NaN: any n will do, t carries the NaN
+        n = math.floor(w * _LOG2E + 0.5)
+        fn = float(n)
+        t = (v - fn * _LN2_HI) - fn * _LN2_LO
+        p = 1.0 / 6227020800.0
+        p = p * t + 1.0 / 479001600.0
+        p = p * t + 1.0 / 39916800.0
+        p = p * t + 1.0 / 3628800.0
+        p = p * t + 1.0 / 362880.0
+        p = p * t + 1.0 / 40320.0
+        p = p * t + 1.0 / 5040.0
+        p = p * t + 1.0 / 720.0
+        p = p * t + 1.0 / 120.0
+        p = p * t + 1.0 / 24.0
+        p = p * t + 1.0 / 6.0
+        p = p * t + 0.5
+        p = p * t + 1.0
+        p = p * t + 1.0
+        out[m] = p
+        bits[m] = (n + 1023) << 52  # the bits of 2^n
+    two_n = bits.view(np.float64)
+    for m in range(size):
+        v = -x[m]
+        e = out[m] * two_n[m]
+        if v > _EXP_MAX:
+            e = math.inf
+        if v < _EXP_MIN:
+            e = 0.0
+        out[m] = e
+
+
+def _sigma(x, sig, dsig, code, scale, bits, derivative):
+    """sig = σ(x) and, if ``derivative``, dsig = σ'(x), as the torch activations compute them."""
+    size = x.shape[0]
+    if code == 0:  # sigmoid: gain · s, gain · s · (1 - s), s = 1 / (1 + e^-x)
+        _exp_neg(x, sig, bits)
+        if derivative:
+            for m in range(size):
+                s = 1.0 / (1.0 + sig[m])
+                sig[m] = scale * s
+                dsig[m] = scale * s * (1.0 - s)
+        else:
+            for m in range(size):
+                sig[m] = scale * (1.0 / (1.0 + sig[m]))
+    elif code == 1:  # linear
+        for m in range(size):
+            sig[m] = scale * x[m]
+        if derivative:
+            for m in range(size):
+                dsig[m] = scale
+    else:  # relu, σ'(0) = 0; NaN propagates as in torch.relu
+        for m in range(size):
+            xm = x[m]
+            sig[m] = 0.0 if xm <= 0.0 else xm
+        if derivative:
+            for m in range(size):
+                dsig[m] = 1.0 if x[m] > 0.0 else 0.0
 
 
 def _normalise(z, threshold):
     """(4.9) on one pattern: z ← z · min(threshold / ‖z‖, 1) (NaN propagates as in torch.clamp)."""
-    n = z.shape[0]
+    size = z.shape[0]
     total = 0.0
-    for i in range(n):
+    for i in range(size):
         total += z[i] * z[i]
     factor = threshold / math.sqrt(total)
     if not factor >= 1.0:
-        for i in range(n):
+        for i in range(size):
             z[i] *= factor
 
 
-def _adjoint_loop(weight, one_minus_a, a_sigma_prime, grad_states, threshold, use_threshold,
-                  z, deltas, adjoints):
-    """z holds e(T) on entry and z(0) on exit; fill δ(k) and z(k+1) for k = T-1 .. 0."""
-    steps, batch, n = grad_states.shape
-    z_new = np.empty(n, dtype=z.dtype)
-    for k in range(steps - 1, -1, -1):
+def _normalise_rows(z, threshold):
+    for b in range(z.shape[0]):
+        _normalise(z[b], threshold)
+
+
+def _forward_loop(weight_t, a_flat, inputs, states, pre_activations, code, scale):
+    """states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a)."""
+    steps, batch, n_input = inputs.shape
+    n = weight_t.shape[0]
+    size = batch * n
+    drive = np.empty(size, dtype=np.float64)
+    bits = np.empty(size, dtype=np.int64)
+    for k in range(steps):
+        y = states[k]
+        x = pre_activations[k]
+        np.dot(y, weight_t, x)  # x(k) = y(k) Wᵀ, one BLAS call
+        _sigma(x.reshape(size), drive, drive, code, scale, bits, False)
         for b in range(batch):
-            zb = z[b]
-            if use_threshold:
-                _normalise(zb, threshold)
-            adjoint = adjoints[k, b]
-            delta = deltas[k, b]
-            asp = a_sigma_prime[k, b]
-            for i in range(n):
-                adjoint[i] = zb[i]
-                delta[i] = zb[i] * asp[i]
-            if k > 0:
-                e = grad_states[k - 1, b]
-                for i in range(n):
-                    z_new[i] = e[i] + one_minus_a[i] * zb[i]
+            for i in range(n_input):
+                drive[b * n + i] += inputs[k, b, i]
+        y_flat = y.reshape(size)
+        y_next = states[k + 1].reshape(size)
+        for m in range(size):  # torch.lerp's two-sided formula
+            am = a_flat[m]
+            ym = y_flat[m]
+            diff = drive[m] - ym
+            if abs(am) < 0.5:
+                y_next[m] = ym + am * diff
             else:
-                for i in range(n):
-                    z_new[i] = one_minus_a[i] * zb[i]
-            for i in range(n):  # z_new += δ_i (row i of W): contiguous axpy
-                di = delta[i]
-                wi = weight[i]
-                for j in range(n):
-                    z_new[j] += di * wi[j]
-            for i in range(n):
-                zb[i] = z_new[i]
+                y_next[m] = drive[m] - diff * (1.0 - am)
+
+
+def _adjoint_loop(weight, one_minus_a_flat, a_sigma_prime, grad_states, threshold,
+                  use_threshold, z, deltas, adjoints):
+    """z holds e(T) on entry and z(0) on exit; fill δ(k) and adjoints[k] = z(k+1), k = T-1 .. 0."""
+    steps, batch, n = grad_states.shape
+    size = batch * n
+    z_flat = z.reshape(size)
+    z_new = np.empty(size, dtype=z.dtype)
+    product = np.empty((batch, n), dtype=z.dtype)
+    product_flat = product.reshape(size)
+    for k in range(steps - 1, -1, -1):
+        if use_threshold:
+            _normalise_rows(z, threshold)
+        adjoint = adjoints[k].reshape(size)
+        delta = deltas[k].reshape(size)
+        asp = a_sigma_prime[k].reshape(size)
+        for m in range(size):
+            zm = z_flat[m]
+            adjoint[m] = zm
+            delta[m] = zm * asp[m]
+        if k > 0:
+            e = grad_states[k - 1].reshape(size)
+            for m in range(size):
+                z_new[m] = e[m] + one_minus_a_flat[m] * z_flat[m]
+        else:
+            for m in range(size):
+                z_new[m] = 0.0 + one_minus_a_flat[m] * z_flat[m]
+        np.dot(deltas[k], weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
+        for m in range(size):
+            z_flat[m] = z_new[m] + product_flat[m]
     if use_threshold:
+        _normalise_rows(z, threshold)
+
+
+def _backward_loop(weight, a_flat, one_minus_a_flat, inputs, states, pre_activations,
+                   grad_states, code, scale, threshold, use_threshold,
+                   z, deltas, grad_inputs, grad_a_flat):
+    """The whole adjoint pass: z holds e(T) on entry and z(0) on exit; fill δ(k),
+    ∂L/∂I(k) = a ⊙ z(k+1) and accumulate Σ_k z(k+1) ⊙ (σ(x(k)) + I(k) - y(k)) per entry."""
+    steps, batch, n = grad_states.shape
+    n_input = inputs.shape[2]
+    size = batch * n
+    z_flat = z.reshape(size)
+    sig = np.empty(size, dtype=np.float64)
+    dsig = np.empty(size, dtype=np.float64)
+    bits = np.empty(size, dtype=np.int64)
+    z_new = np.empty(size, dtype=z.dtype)
+    product = np.empty((batch, n), dtype=z.dtype)
+    product_flat = product.reshape(size)
+    for m in range(size):
+        grad_a_flat[m] = 0.0
+    for k in range(steps - 1, -1, -1):
+        if use_threshold:
+            _normalise_rows(z, threshold)
+        _sigma(pre_activations[k].reshape(size), sig, dsig, code, scale, bits, True)
         for b in range(batch):
-            _normalise(z[b], threshold)
+            for i in range(n_input):
+                sig[b * n + i] += inputs[k, b, i]  # now the drive σ(x) + I
+                grad_inputs[k, b, i] = a_flat[i] * z[b, i]
+        y = states[k].reshape(size)
+        delta = deltas[k].reshape(size)
+        for m in range(size):
+            zm = z_flat[m]
+            delta[m] = zm * (a_flat[m] * dsig[m])
+            grad_a_flat[m] += zm * (sig[m] - y[m])
+        if k > 0:
+            e = grad_states[k - 1].reshape(size)
+            for m in range(size):
+                z_new[m] = e[m] + one_minus_a_flat[m] * z_flat[m]
+        else:
+            for m in range(size):
+                z_new[m] = 0.0 + one_minus_a_flat[m] * z_flat[m]
+        np.dot(deltas[k], weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
+        for m in range(size):
+            z_flat[m] = z_new[m] + product_flat[m]
+    if use_threshold:
+        _normalise_rows(z, threshold)
 
 
 def _kernels():
-    """The compiled loops, or None where numba is missing (compiled lazily, once)."""
+    """The compiled loops, or None where numba or its BLAS is missing (compiled lazily, once)."""
     compiled = _state["compiled"]
     if compiled is not None or _state["import_failed"]:
         return compiled
     try:
         import numba
-    except Exception:  # numba missing or broken: the torch loops take over
+        import scipy.linalg.cython_blas  # noqa: F401  (numba's np.dot calls this BLAS)
+    except Exception:  # numba or scipy missing or broken: the torch loops take over
         _state["import_failed"] = True
         return None
     options = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
-    normalise = numba.njit(inline="always", **options)(_normalise)
-    globals()["_normalise"] = normalise  # the adjoint loop resolves it as a global
-    compiled = {
-        "forward": numba.njit(**options)(_forward_loop),
-        "adjoint": numba.njit(**options)(_adjoint_loop),
-    }
+    module = globals()
+    for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows"):
+        function = module[name]
+        if not isinstance(function, numba.core.registry.CPUDispatcher):
+            module[name] = numba.njit(**options)(function)
+    compiled = {name: numba.njit(**options)(module[name])
+                for name in ("_forward_loop", "_adjoint_loop", "_backward_loop")}
     _state["compiled"] = compiled
     return compiled
 
@@ -203,33 +333,36 @@ def _array(tensor: torch.Tensor) -> np.ndarray:
     return tensor.detach().contiguous().numpy()
 
 
-def _vector(value, n: int, like: torch.Tensor) -> np.ndarray:
-    value = torch.as_tensor(value, dtype=like.dtype)
-    return _array(torch.broadcast_to(value.detach(), (n,)))
+def _flat(vector: torch.Tensor, n: int, batch: int, dtype) -> np.ndarray:
+    """The (N,) ``vector`` repeated for every pattern: (B·N,), matching a flat (B, N) step."""
+    vector = torch.broadcast_to(torch.as_tensor(vector).detach().to(dtype), (n,))
+    return vector.repeat(batch).numpy()
 
 
-def _same_kind(*tensors) -> bool:
-    first = tensors[0]
-    return all(t.device.type == "cpu" and t.dtype == first.dtype for t in tensors)
+def _usable(tensors, dtype) -> bool:
+    """All on CPU with ``dtype``, and no graph to build (a backward with create_graph)."""
+    if not all(t.device.type == "cpu" and t.dtype == dtype for t in tensors):
+        return False
+    return not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
 
 
 def euler_forward(weight, a, inputs, y0, activation):
     """The kernel version of :func:`leakyrnn.functional.euler_forward` (same arguments and results)."""
     from . import functional
 
-    a_tensor = torch.as_tensor(a)
-    if not _same_kind(weight, inputs, y0, a_tensor) or torch.is_grad_enabled() and any(
-            t.requires_grad for t in (weight, a_tensor, inputs, y0)):
+    a = torch.as_tensor(a)
+    if not _usable((weight, a, inputs, y0), inputs.dtype) or inputs.dim() != 3:
         return functional.euler_forward(weight, a, inputs, y0, activation)
-    compiled = _kernels()
     steps, batch = inputs.shape[0], inputs.shape[1]
     n = weight.shape[0]
     states = inputs.new_empty(steps + 1, batch, n)
     pre_activations = inputs.new_empty(steps, batch, n)
     states[0] = y0
-    compiled["forward"](_array(weight.t()), _vector(a_tensor, n, weight), _array(inputs),
-                        states.numpy(), pre_activations.numpy(),
-                        _CODES[activation.name], float(activation.scale))
+    if steps > 0 and batch > 0:
+        _kernels()["_forward_loop"](
+            _array(weight.t()), _flat(a, n, batch, inputs.dtype), _array(inputs),
+            states.numpy(), pre_activations.numpy(), _CODES[activation.name],
+            float(activation.scale))
     return states, pre_activations
 
 
@@ -237,19 +370,55 @@ def adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold):
     """The kernel version of :func:`leakyrnn.functional.adjoint_recursion` (same arguments and results)."""
     from . import functional
 
-    a_tensor = torch.as_tensor(a)
-    # A backward with create_graph needs the differentiable torch loop.
-    if not _same_kind(weight, a_sigma_prime, grad_states, a_tensor) or torch.is_grad_enabled() and any(
-            t.requires_grad for t in (weight, a_tensor, a_sigma_prime, grad_states)):
-        return functional.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
-    compiled = _kernels()
+    a = torch.as_tensor(a)
     steps = grad_states.shape[0]
-    n = weight.shape[0]
-    deltas = torch.empty_like(grad_states, memory_format=torch.contiguous_format)
-    adjoints = torch.empty_like(grad_states, memory_format=torch.contiguous_format)
+    if (not _usable((weight, a, a_sigma_prime, grad_states), grad_states.dtype) or steps == 0
+            or grad_states.dim() != 3 or a_sigma_prime.shape != grad_states.shape):
+        return functional.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
+    batch, n = grad_states.shape[1], grad_states.shape[2]
+    deltas = grad_states.new_empty(grad_states.shape)
+    adjoints = grad_states.new_empty(grad_states.shape)
     z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
-    one_minus_a = 1 - a_tensor.detach()
-    compiled["adjoint"](_array(weight), _vector(one_minus_a, n, weight), _array(a_sigma_prime),
-                        _array(grad_states), 0.0 if threshold is None else float(threshold),
-                        threshold is not None, z.numpy(), deltas.numpy(), adjoints.numpy())
+    if batch > 0:
+        _kernels()["_adjoint_loop"](
+            _array(weight), _flat(1 - a, n, batch, grad_states.dtype), _array(a_sigma_prime),
+            _array(grad_states), 0.0 if threshold is None else float(threshold),
+            threshold is not None, z.numpy(), deltas.numpy(), adjoints.numpy())
     return z, deltas, adjoints
+
+
+def bptt_backward(weight, tau, inputs, states, pre_activations, grad_states, dt, activation,
+                  threshold):
+    """The whole backward of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` in one kernel pass.
+
+    Returns ``(grad_weight, grad_tau, grad_inputs, grad_y0)``, equal to what the generic
+    backward computes, or None when the kernels cannot take the call (then the caller
+    runs the generic backward).
+    """
+    steps = grad_states.shape[0]
+    tensors = (weight, tau, inputs, states, pre_activations, grad_states)
+    if (not supports(weight, activation) or steps == 0 or grad_states.dim() != 3
+            or not _usable(tensors, weight.dtype) or grad_states.shape != pre_activations.shape):
+        return None
+    batch, n = grad_states.shape[1], grad_states.shape[2]
+    n_input = inputs.shape[2]
+    dtype = weight.dtype
+    a = dt / tau
+    deltas = grad_states.new_empty(grad_states.shape)
+    grad_inputs = inputs.new_empty(inputs.shape)
+    grad_a_flat = torch.empty(batch * n, dtype=dtype)
+    z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
+    if batch > 0:
+        _kernels()["_backward_loop"](
+            _array(weight), _flat(a, n, batch, dtype), _flat(1 - a, n, batch, dtype),
+            _array(inputs), _array(states), _array(pre_activations), _array(grad_states),
+            _CODES[activation.name], float(activation.scale),
+            0.0 if threshold is None else float(threshold), threshold is not None,
+            z.numpy(), deltas.numpy(), grad_inputs.numpy(), grad_a_flat.numpy())
+    else:
+        grad_a_flat.zero_()
+    previous_states = states[:-1]
+    grad_weight = deltas.reshape(-1, n).t() @ previous_states.reshape(-1, n)  # (2.20)
+    grad_a = grad_a_flat.view(batch, n).sum(dim=0)
+    grad_tau = -grad_a * dt / tau**2  # (2.21)
+    return grad_weight, grad_tau, grad_inputs[..., :n_input], z
