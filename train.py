@@ -24,7 +24,8 @@ import torch
 
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import CheckpointError
-from leakyrnn.grid import expand_grid, label_of, write_report
+from leakyrnn.distributed import Sweep
+from leakyrnn.grid import expand_grid, label_of, run_result, write_report
 from leakyrnn.tasks import figure8_task
 from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, parse_dropout
 
@@ -211,18 +212,25 @@ def main(argv=None) -> int:
             return 0
         grid_name = "grid_" + "_".join(f"{name.replace('_', '-')}{','.join(map(str, values))}"
                                        for name, values in varied.items())
-        grid_dir = args.logdir if args.resume else fresh_directory(
+        sweep = Sweep(config.device)  # under torchrun, each rank trains its share of the grid
+        grid_dir = args.logdir if args.resume or sweep.world_size > 1 else fresh_directory(
             args.logdir or Path("runs") / config.task / grid_name)
-        finished = []
-        for settings, run_config in runs:
+        if sweep.world_size > 1 and args.logdir is None:
+            raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
+        mine = []
+        for settings, run_config in sweep.share(runs):
             logdir = grid_dir / run_name(run_config)
             resume = args.resume and (logdir / "checkpoint.pt").exists()
             summary = fit(run_config, task, logdir, progress=not args.no_progress, resume=resume)
             report(summary, logdir)
-            finished.append((label_of(settings), logdir))
-        picture, table = write_report(finished, grid_dir, f"{config.task}: {', '.join(varied)}")
-        print(table.read_text())
-        print(f"grid in {grid_dir}/: {picture.name}, {table.name}; curves: tensorboard --logdir {grid_dir}")
+            mine.append(run_result(label_of(settings), logdir))
+        results = sweep.gather(mine)
+        sweep.close()
+        if sweep.is_leader:
+            picture, table = write_report(results, grid_dir, f"{config.task}: {', '.join(varied)}")
+            print(table.read_text())
+            print(f"grid in {grid_dir}/: {picture.name}, {table.name}; "
+                  f"curves: tensorboard --logdir {grid_dir}")
         return 0
     except (ValueError, TypeError) as error:  # CheckpointError is a ValueError
         print(f"train.py: error: {error}", file=sys.stderr)

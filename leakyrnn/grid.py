@@ -43,18 +43,22 @@ def _format(value: float, diverged: bool) -> str:
     return text + ("*" if diverged else "")
 
 
-def write_report(runs: list[tuple[str, Path]], out_dir: Path, title: str) -> tuple[Path, Path]:
+def run_result(label: str, run_dir: Path) -> dict:
+    """What the report needs of a finished run: its label, summary and curves (picklable)."""
+    return {"label": label, "summary": json.loads((run_dir / "summary.json").read_text()),
+            "curves": read_curves(run_dir / "curves.csv")}
+
+
+def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, Path]:
     """Overlay the runs' curves in ``comparison.png`` and tabulate them in ``table.md``.
 
-    ``runs`` holds (label, run directory) pairs; each directory has the
-    ``curves.csv`` and ``summary.json`` that :func:`leakyrnn.training.fit` writes.
+    ``results`` are :func:`run_result` dicts, in the order the table lists them.
     """
     figure, (train_axis, test_axis) = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
     rows = ["| run | final train | best train | final test | best test (epoch) | epochs |",
             "|---|---|---|---|---|---|"]
-    for index, (label, run_dir) in enumerate(runs):
-        summary = json.loads((run_dir / "summary.json").read_text())
-        curves = read_curves(run_dir / "curves.csv")
+    for index, result in enumerate(results):
+        label, summary, curves = result["label"], result["summary"], result["curves"]
         color = f"C{index % 10}"
         train_axis.plot(curves["epoch"], curves["train_error"], color=color, label=label)
         test_axis.plot(curves["epoch"], curves["test_error"], color=color, label=label)
