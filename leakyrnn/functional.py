@@ -91,8 +91,9 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
     def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold):
         a = dt / tau
         use_kernel = kernels.supports(weight, activation)
-        if use_kernel:
-            states, pre_activations = kernels.euler_forward(weight, a, inputs, y0, activation)
+        if use_kernel:  # also keeps what the fused backward reuses (s(x) of a sigmoid)
+            states, pre_activations, ctx.kernel_saved = kernels.bptt_forward(
+                weight, a, inputs, y0, activation)
         else:
             states, pre_activations = euler_forward(weight, a, inputs, y0, activation)
         ctx.save_for_backward(weight, tau, inputs, states, pre_activations)
@@ -106,8 +107,9 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
         activation, n_input = ctx.activation, inputs.shape[2]
         grad_states = grad_states.contiguous()
         if ctx.use_kernel:  # the same numbers in one compiled pass (σ, σ' inside the loop)
-            grads = kernels.bptt_backward(weight, tau, inputs, states, pre_activations, grad_states,
-                                          ctx.dt, activation, ctx.grad_threshold)
+            grads = kernels.bptt_backward(weight, tau, inputs, states, pre_activations,
+                                          ctx.kernel_saved, grad_states, ctx.dt, activation,
+                                          ctx.grad_threshold)
             if grads is not None:
                 return (*grads, None, None, None)
         a = ctx.dt / tau

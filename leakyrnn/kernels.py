@@ -42,7 +42,7 @@ import os
 import numpy as np
 import torch
 
-__all__ = ["supports", "euler_forward", "adjoint_recursion", "bptt_backward", "available",
+__all__ = ["supports", "euler_forward", "adjoint_recursion", "bptt_forward", "bptt_backward", "available",
            "enabled", "set_enabled", "disabled"]
 
 # Activation codes inside the kernels.
@@ -50,7 +50,7 @@ _SIGMOID, _LINEAR, _RELU = 0, 1, 2
 _CODES = {"sigmoid": _SIGMOID, "scaled_sigmoid": _SIGMOID, "linear": _LINEAR, "relu": _RELU}
 _DTYPES = (torch.float32, torch.float64)
 
-_state = {"compiled": None, "import_failed": False, "enabled": True}
+_state = {"compiled": None, "import_failed": False, "enabled": True, "save_sigmoid": True}
 
 # Constants of the exp below (fdlibm's split of ln 2: n * _LN2_HI is exact for |n| < 2^20).
 _LOG2E = 1.4426950408889634
@@ -199,8 +199,13 @@ def _normalise_rows(z, threshold):
         _normalise(z[b], threshold)
 
 
-def _forward_loop(weight_t, a_flat, inputs, states, pre_activations, code, scale):
-    """states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a)."""
+def _forward_loop(weight_t, a_flat, inputs, states, pre_activations, sigmoid, store_sigmoid,
+                  code, scale):
+    """states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a).
+
+    With ``store_sigmoid`` (sigmoid activations) ``sigmoid[k]`` gets s = 1 / (1 + e^-x(k)),
+    from which the backward forms σ = gain · s and σ' = gain · s · (1 - s) without an exp.
+    """
     steps, batch, n_input = inputs.shape
     n = weight_t.shape[0]
     size = batch * n
@@ -210,7 +215,16 @@ def _forward_loop(weight_t, a_flat, inputs, states, pre_activations, code, scale
         y = states[k]
         x = pre_activations[k]
         np.dot(y, weight_t, x)  # x(k) = y(k) Wᵀ, one BLAS call
-        _sigma(x.reshape(size), drive, drive, code, scale, bits, False)
+        x_flat = x.reshape(size)
+        if store_sigmoid:
+            s_out = sigmoid[k].reshape(size)
+            _exp_neg(x_flat, drive, bits)
+            for m in range(size):
+                s = 1.0 / (1.0 + drive[m])
+                s_out[m] = s
+                drive[m] = scale * s
+        else:
+            _sigma(x_flat, drive, drive, code, scale, bits, False)
         for b in range(batch):
             for i in range(n_input):
                 drive[b * n + i] += inputs[k, b, i]
@@ -260,10 +274,15 @@ def _adjoint_loop(weight, one_minus_a_flat, a_sigma_prime, grad_states, threshol
 
 
 def _backward_loop(weight, a_flat, one_minus_a_flat, inputs, states, pre_activations,
-                   grad_states, code, scale, threshold, use_threshold,
-                   z, deltas, grad_inputs, grad_a_flat):
-    """The whole adjoint pass: z holds e(T) on entry and z(0) on exit; fill δ(k),
-    ∂L/∂I(k) = a ⊙ z(k+1) and accumulate Σ_k z(k+1) ⊙ (σ(x(k)) + I(k) - y(k)) per entry."""
+                   sigmoid, have_sigmoid, grad_states, code, scale, threshold, use_threshold,
+                   chunk, z, grad_weight, grad_inputs, grad_a_flat):
+    """The whole adjoint pass (2.19)-(2.21).
+
+    z holds e(T) on entry and z(0) on exit.  Fills ∂L/∂W = Σ_k δ(k) y(k)ᵀ (BLAS, over
+    blocks of ``chunk`` steps whose δ stay in cache), ∂L/∂I(k) = a ⊙ z(k+1), and
+    grad_a_flat (B·N) = Σ_k z(k+1) ⊙ (σ(x(k)) + I(k) - y(k)) per entry.  With
+    ``have_sigmoid``, ``sigmoid`` holds s(x(k)) from the forward.
+    """
     steps, batch, n = grad_states.shape
     n_input = inputs.shape[2]
     size = batch * n
@@ -274,18 +293,32 @@ def _backward_loop(weight, a_flat, one_minus_a_flat, inputs, states, pre_activat
     z_new = np.empty(size, dtype=z.dtype)
     product = np.empty((batch, n), dtype=z.dtype)
     product_flat = product.reshape(size)
+    block = np.empty((chunk, batch, n), dtype=z.dtype)  # δ of the current block of steps
+    block_weight = np.empty((n, n), dtype=z.dtype)
     for m in range(size):
         grad_a_flat[m] = 0.0
+    for i in range(n):
+        for j in range(n):
+            grad_weight[i, j] = 0.0
     for k in range(steps - 1, -1, -1):
         if use_threshold:
             _normalise_rows(z, threshold)
-        _sigma(pre_activations[k].reshape(size), sig, dsig, code, scale, bits, True)
+        if have_sigmoid:
+            s_in = sigmoid[k].reshape(size)
+            for m in range(size):
+                s = s_in[m]
+                sig[m] = scale * s
+                dsig[m] = scale * s * (1.0 - s)
+        else:
+            _sigma(pre_activations[k].reshape(size), sig, dsig, code, scale, bits, True)
         for b in range(batch):
             for i in range(n_input):
                 sig[b * n + i] += inputs[k, b, i]  # now the drive σ(x) + I
                 grad_inputs[k, b, i] = a_flat[i] * z[b, i]
         y = states[k].reshape(size)
-        delta = deltas[k].reshape(size)
+        first = (k // chunk) * chunk
+        delta_k = block[k - first]
+        delta = delta_k.reshape(size)
         for m in range(size):
             zm = z_flat[m]
             delta[m] = zm * (a_flat[m] * dsig[m])
@@ -297,9 +330,17 @@ def _backward_loop(weight, a_flat, one_minus_a_flat, inputs, states, pre_activat
         else:
             for m in range(size):
                 z_new[m] = 0.0 + one_minus_a_flat[m] * z_flat[m]
-        np.dot(deltas[k], weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
+        np.dot(delta_k, weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
         for m in range(size):
             z_flat[m] = z_new[m] + product_flat[m]
+        if k == first:  # (2.20) for the block: Σ_k δ(k) y(k)ᵀ, one BLAS call
+            length = min(chunk, steps - first)
+            rows = length * batch
+            np.dot(block[:length].reshape((rows, n)).T,
+                   states[first:first + length].reshape((rows, n)), block_weight)
+            for i in range(n):
+                for j in range(n):
+                    grad_weight[i, j] += block_weight[i, j]
     if use_threshold:
         _normalise_rows(z, threshold)
 
@@ -346,6 +387,32 @@ def _usable(tensors, dtype) -> bool:
     return not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
 
 
+def bptt_forward(weight, a, inputs, y0, activation):
+    """:func:`euler_forward` plus what :func:`bptt_backward` can reuse: ``(states, pre_activations, saved)``.
+
+    ``saved`` is s(x(k)) = 1 / (1 + e^-x(k)) (T, B, N) for the sigmoids, None otherwise.
+    """
+    from . import functional
+
+    a = torch.as_tensor(a)
+    if not _usable((weight, a, inputs, y0), inputs.dtype) or inputs.dim() != 3:
+        return (*functional.euler_forward(weight, a, inputs, y0, activation), None)
+    steps, batch = inputs.shape[0], inputs.shape[1]
+    n = weight.shape[0]
+    code = _CODES[activation.name]
+    states = inputs.new_empty(steps + 1, batch, n)
+    pre_activations = inputs.new_empty(steps, batch, n)
+    saved = inputs.new_empty(steps, batch, n) if code == _SIGMOID and _state["save_sigmoid"] else None
+    states[0] = y0
+    if steps > 0 and batch > 0:
+        _kernels()["_forward_loop"](
+            _array(weight.t()), _flat(a, n, batch, inputs.dtype), _array(inputs),
+            states.numpy(), pre_activations.numpy(),
+            (pre_activations if saved is None else saved).numpy(), saved is not None,
+            code, float(activation.scale))
+    return states, pre_activations, saved
+
+
 def euler_forward(weight, a, inputs, y0, activation):
     """The kernel version of :func:`leakyrnn.functional.euler_forward` (same arguments and results)."""
     from . import functional
@@ -361,8 +428,8 @@ def euler_forward(weight, a, inputs, y0, activation):
     if steps > 0 and batch > 0:
         _kernels()["_forward_loop"](
             _array(weight.t()), _flat(a, n, batch, inputs.dtype), _array(inputs),
-            states.numpy(), pre_activations.numpy(), _CODES[activation.name],
-            float(activation.scale))
+            states.numpy(), pre_activations.numpy(), pre_activations.numpy(), False,
+            _CODES[activation.name], float(activation.scale))
     return states, pre_activations
 
 
@@ -387,13 +454,20 @@ def adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold):
     return z, deltas, adjoints
 
 
-def bptt_backward(weight, tau, inputs, states, pre_activations, grad_states, dt, activation,
-                  threshold):
+# Steps per dW block: the block's GEMM (N x rows x N) stays under OpenBLAS's threading
+# threshold (M·N·K <= 65536 · 4), so the BLAS never wakes threads for it (which costs far
+# more than it saves at these sizes), and the block's δ stay in cache.
+_BLOCK_MNK = 200_000
+
+
+def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_states, dt,
+                  activation, threshold):
     """The whole backward of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` in one kernel pass.
 
-    Returns ``(grad_weight, grad_tau, grad_inputs, grad_y0)``, equal to what the generic
-    backward computes, or None when the kernels cannot take the call (then the caller
-    runs the generic backward).
+    ``saved`` is the third result of :func:`bptt_forward` (or None).  Returns
+    ``(grad_weight, grad_tau, grad_inputs, grad_y0)``, equal to what the generic backward
+    computes, or None when the kernels cannot take the call (then the caller runs the
+    generic backward).
     """
     steps = grad_states.shape[0]
     tensors = (weight, tau, inputs, states, pre_activations, grad_states)
@@ -401,24 +475,25 @@ def bptt_backward(weight, tau, inputs, states, pre_activations, grad_states, dt,
             or not _usable(tensors, weight.dtype) or grad_states.shape != pre_activations.shape):
         return None
     batch, n = grad_states.shape[1], grad_states.shape[2]
-    n_input = inputs.shape[2]
     dtype = weight.dtype
+    have_saved = saved is not None and saved.shape == grad_states.shape and _usable((saved,), dtype)
     a = dt / tau
-    deltas = grad_states.new_empty(grad_states.shape)
+    grad_weight = weight.new_empty(n, n)
     grad_inputs = inputs.new_empty(inputs.shape)
     grad_a_flat = torch.empty(batch * n, dtype=dtype)
     z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
     if batch > 0:
+        chunk = max(1, min(steps, _BLOCK_MNK // (batch * n * n)))
         _kernels()["_backward_loop"](
             _array(weight), _flat(a, n, batch, dtype), _flat(1 - a, n, batch, dtype),
-            _array(inputs), _array(states), _array(pre_activations), _array(grad_states),
-            _CODES[activation.name], float(activation.scale),
-            0.0 if threshold is None else float(threshold), threshold is not None,
-            z.numpy(), deltas.numpy(), grad_inputs.numpy(), grad_a_flat.numpy())
+            _array(inputs), _array(states), _array(pre_activations),
+            _array(saved) if have_saved else _array(pre_activations), have_saved,
+            _array(grad_states), _CODES[activation.name], float(activation.scale),
+            0.0 if threshold is None else float(threshold), threshold is not None, chunk,
+            z.numpy(), grad_weight.numpy(), grad_inputs.numpy(), grad_a_flat.numpy())
     else:
+        grad_weight.zero_()
         grad_a_flat.zero_()
-    previous_states = states[:-1]
-    grad_weight = deltas.reshape(-1, n).t() @ previous_states.reshape(-1, n)  # (2.20)
     grad_a = grad_a_flat.view(batch, n).sum(dim=0)
     grad_tau = -grad_a * dt / tau**2  # (2.21)
-    return grad_weight, grad_tau, grad_inputs[..., :n_input], z
+    return grad_weight, grad_tau, grad_inputs, z
