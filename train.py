@@ -26,11 +26,26 @@ from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import CheckpointError
 from leakyrnn.distributed import Sweep
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
+from biped.task import biped_task
 from leakyrnn.tasks import figure8_task
 from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, parse_dropout
 
-TASKS = {"figure8": figure8_task}
-TASK_DEFAULTS = {"figure8": {}}
+
+def build_task(config: TrainConfig):
+    """The task's training and test sets; the biped's data is recorded once, then cached."""
+    if config.task == "figure8":
+        return figure8_task(config.dt)
+    task = biped_task(config.seconds)
+    if abs(task.dt - config.dt) > 1e-12:
+        raise ValueError(f"the biped's data is sampled at dt = {task.dt:g} s; --dt {config.dt:g} does not match")
+    return task
+
+
+TASKS = ("figure8", "biped")
+# The thesis's settings for each task: the figure 8 of chapter 3, the biped of chapter 4.
+TASK_DEFAULTS = {"figure8": {},
+                 "biped": {"dt": 0.01, "hidden": 10, "activation": "relu", "lr": 0.01,
+                           "grad_threshold": 10.0, "plot_every": 5000}}
 
 
 def number(kind, low=0.0, low_inclusive=False, high=math.inf, none_words=()):
@@ -118,7 +133,7 @@ class OneLineParser(argparse.ArgumentParser):
 def parse_args(argv=None) -> argparse.Namespace:
     defaults = TrainConfig()
     parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=sorted(TASKS), default=defaults.task)
+    parser.add_argument("--task", choices=TASKS, default=defaults.task)
     parser.add_argument("--epochs", type=positive_int, default=defaults.epochs)
     for name, parse in GRID_FLAGS.items():
         default = TASK_DEFAULTS[defaults.task].get(name, getattr(defaults, name))
@@ -126,6 +141,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                             metavar="LIST", help=f"{HELP.get(name, '')} (default {default})")
     parser.add_argument("--dt", type=positive_float, default=None,
                         help="Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
+    parser.add_argument("--seconds", type=positive_float, default=defaults.seconds,
+                        help="biped: seconds of walking in each training pattern (100 samples a second)")
     parser.add_argument("--tau-init", type=positive_float, default=defaults.tau_init)
     parser.add_argument("--init-range", type=positive_float, default=defaults.init_range,
                         help="initial W uniform in ±this")
@@ -134,7 +151,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--dtype", choices=["float64", "float32"], default=defaults.dtype)
     parser.add_argument("--device", default=defaults.device)
     parser.add_argument("--eval-every", type=positive_int, default=defaults.eval_every)
-    parser.add_argument("--plot-every", type=positive_int, default=defaults.plot_every)
+    parser.add_argument("--plot-every", type=positive_int, default=None,
+                        help=f"default {defaults.plot_every} (biped: 5000)")
     parser.add_argument("--checkpoint-every", type=positive_int, default=defaults.checkpoint_every)
     parser.add_argument("--logdir", type=Path, default=None,
                         help="default: runs/<task>/<name built from the flags>")
@@ -158,8 +176,9 @@ def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]
     varied = {name: values for name, values in given.items() if len(values) > 1}
     shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
               if hasattr(args, f.name) and f.name not in GRID_FLAGS}
-    if args.dt is None:
-        shared["dt"] = task_defaults.get("dt", TrainConfig.dt)
+    for name in ("dt", "plot_every"):
+        if shared[name] is None:
+            shared[name] = task_defaults.get(name, getattr(TrainConfig, name))
     config = TrainConfig(**{**task_defaults, **shared, **single})
     return config, varied
 
@@ -201,7 +220,7 @@ def main(argv=None) -> int:
     try:
         config, varied = base_config(args)
         runs = expand_grid(config, varied)
-        task = TASKS[config.task](config.dt)
+        task = build_task(config)
         if not varied:
             logdir = args.logdir if args.resume else fresh_directory(
                 args.logdir or Path("runs") / config.task / run_name(config))

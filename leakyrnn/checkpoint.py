@@ -7,6 +7,7 @@ the new one, never a torn one.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -14,20 +15,28 @@ from pathlib import Path
 import torch
 
 
-def save_atomically(payload, path: str | os.PathLike) -> None:
-    """``torch.save`` ``payload`` to ``path`` through a temporary file and a rename."""
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike):
+    """A binary file to write ``path``'s new contents to; it replaces ``path`` only when complete."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(handle, "wb") as file:
-            torch.save(payload, file)
+            yield file
             file.flush()
             os.fsync(file.fileno())
+        os.chmod(temporary, 0o644)
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+
+
+def save_atomically(payload, path: str | os.PathLike) -> None:
+    """``torch.save`` ``payload`` to ``path`` through a temporary file and a rename."""
+    with atomic_writer(path) as file:
+        torch.save(payload, file)
 
 
 class CheckpointError(ValueError):

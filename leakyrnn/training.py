@@ -73,6 +73,7 @@ class TrainConfig:
     eval_every: int = 10
     plot_every: int = 500
     checkpoint_every: int = 1000
+    seconds: float = 10.0  # the biped task's pattern length
 
     def __post_init__(self):
         if self.optimizer not in OPTIMIZERS:

@@ -1,0 +1,316 @@
+"""Fast CPU path: the CPG-driven biped of SPEC §4 compiled with numba, one walker at a time.
+
+It computes exactly what ``cpg.walker_derivative`` / ``cpg.walker_step`` compute (the torch reference,
+which is the readable version and carries the equation-by-equation docstrings); a test holds the two
+to the same trajectory. The state of one walker is a flat vector of 52 numbers, [q (14), q̇ (14),
+u (12), v (12)]. Parameters come in as built by ``pack`` from the same dataclasses the torch path uses.
+"""
+import math
+from collections import namedtuple
+
+import numpy as np
+import torch
+from numba import njit
+
+from . import body as bd
+from .cpg import N_NEURONS, CPGParams
+
+N_STATE = 2 * bd.N_COORDS + 2 * N_NEURONS
+U_START = 2 * bd.N_COORDS
+V_START = U_START + N_NEURONS
+# One row per leg (right, left): the columns of q, the first constraint row, the torque columns.
+LEG_COLUMNS = np.array([leg[:6] for leg in bd.LEGS], dtype=np.int64)
+LEG_FIRST_ROW = np.array([leg.first_row for leg in bd.LEGS], dtype=np.int64)
+LEG_TORQUES = np.array([[leg.hip_torque, leg.knee_torque, leg.ankle_torque] for leg in bd.LEGS], dtype=np.int64)
+ANGLE_COLUMNS = np.array(bd.ANGLES, dtype=np.int64)
+# Where C = ∂c/∂q can be non-zero (3 or 4 columns a row), read off the torch reference at a generic q.
+_GENERIC_Q = torch.full((1, bd.N_COORDS), 0.3, dtype=torch.float64)
+_PATTERN = bd.constraint_jacobian(bd.BodyParams(), _GENERIC_Q)[0].numpy() != 0
+ROW_NONZERO_COUNT = _PATTERN.sum(axis=1)
+ROW_NONZERO_COLUMNS = np.array([np.flatnonzero(row).tolist() + [0] * (4 - row.sum()) for row in _PATTERN])
+HIP_X, HIP_Y = bd.HIP_X, bd.HIP_Y
+
+
+# BodyParams as numba can read it (a named tuple of floats), I1 and I2 included.
+BodyConstants = namedtuple("BodyConstants", "M m1 m2 l1 l2 b1 b2 bk kk kg bg g alpha I1 I2")
+FastParams = namedtuple("FastParams", "body inverse_mass weights tau tau_prime beta feedback_gains torque_gains")
+
+
+def pack(body: bd.BodyParams, cpg: CPGParams) -> FastParams:
+    """The parameters as numba arguments, from the same dataclasses the torch path reads."""
+    constants = BodyConstants(*(float(getattr(body, name)) for name in BodyConstants._fields))
+    inverse_mass = 1.0 / bd.mass_diagonal(body, torch.zeros((), dtype=torch.float64)).numpy()
+    return FastParams(constants, inverse_mass, cpg.weights(), np.array(cpg.tau), np.array(cpg.tau_prime),
+                      float(cpg.beta), tuple(map(float, cpg.feedback_gains)), tuple(map(float, cpg.torque_gains)))
+
+
+@njit(cache=True)
+def _segment_trig(q, trig):
+    """trig[leg] = (sin θ_thigh, cos θ_thigh, sin θ_shank, cos θ_shank), computed once per state."""
+    for leg in range(2):
+        ta, sa = LEG_COLUMNS[leg, 2], LEG_COLUMNS[leg, 5]
+        trig[leg, 0], trig[leg, 1] = math.sin(q[ta]), math.cos(q[ta])
+        trig[leg, 2], trig[leg, 3] = math.sin(q[sa]), math.cos(q[sa])
+
+
+@njit(cache=True)
+def _foot(body, q, qd, trig, leg):
+    """(x, y, ẋ, ẏ) of a foot: (x_s + (l2/2) cos θs, y_s - (l2/2) sin θs) (body.feet)."""
+    h2 = body.l2 / 2
+    sx, sy, sa = LEG_COLUMNS[leg, 3], LEG_COLUMNS[leg, 4], LEG_COLUMNS[leg, 5]
+    sin_s, cos_s = trig[leg, 2], trig[leg, 3]
+    return (q[sx] + h2 * cos_s, q[sy] - h2 * sin_s,
+            qd[sx] - h2 * sin_s * qd[sa], qd[sy] - h2 * cos_s * qd[sa])
+
+
+@njit(cache=True)
+def _ground_force(body, q, qd, trig, anchors, leg):
+    """(Fg_x, Fg_y) of a foot (body.ground_forces)."""
+    kg, bg = body.kg, body.bg
+    x, y, xd, yd = _foot(body, q, qd, trig, leg)
+    if y >= 0:
+        return 0.0, 0.0
+    return -kg * (x - anchors[2 * leg]) - bg * xd, -kg * (y - anchors[2 * leg + 1]) + bg * max(0.0, -yd)
+
+
+@njit(cache=True)
+def _feedback(a, q, qd, h_right, h_left, feed):
+    """Feed_1..Feed_12 into ``feed`` (cpg.sensory_feedback)."""
+    half_pi = math.pi / 2
+    th1, th2 = q[LEG_COLUMNS[0, 2]], q[LEG_COLUMNS[1, 2]]
+    th3, th4 = q[LEG_COLUMNS[0, 5]], q[LEG_COLUMNS[1, 5]]
+    th3_rate, th4_rate = qd[LEG_COLUMNS[0, 5]], qd[LEG_COLUMNS[1, 5]]
+    feed[0] = a[0] * (th1 - half_pi) - a[1] * (th2 - half_pi) + a[2] * (th3 - half_pi) * h_right + a[3] * h_left
+    feed[2] = a[0] * (th2 - half_pi) - a[1] * (th1 - half_pi) + a[2] * (th4 - half_pi) * h_left + a[3] * h_right
+    feed[4] = a[4] * (half_pi - th4) * h_left
+    feed[6] = a[4] * (half_pi - th3) * h_right
+    feed[8] = a[5] * (half_pi - th3) * h_right + a[6] * (half_pi - th4) * h_left - a[7] * th3_rate * h_right
+    feed[10] = a[5] * (half_pi - th4) * h_left + a[6] * (half_pi - th3) * h_right - a[7] * th4_rate * h_left
+    for k in range(0, N_NEURONS, 2):
+        feed[k + 1] = -feed[k]
+
+
+@njit(cache=True)
+def _joint_constraints(body, q, trig, c):
+    """c(q) into ``c`` (8,) (body.joint_constraints)."""
+    h1, h2 = body.l1 / 2, body.l2 / 2
+    for leg in range(2):
+        tx, ty, sx, sy = LEG_COLUMNS[leg, 0], LEG_COLUMNS[leg, 1], LEG_COLUMNS[leg, 3], LEG_COLUMNS[leg, 4]
+        sin_t, cos_t, sin_s, cos_s = trig[leg, 0], trig[leg, 1], trig[leg, 2], trig[leg, 3]
+        r = LEG_FIRST_ROW[leg]
+        c[r] = q[HIP_X] - q[tx] + h1 * cos_t
+        c[r + 1] = q[HIP_Y] - q[ty] - h1 * sin_t
+        c[r + 2] = q[tx] + h1 * cos_t - q[sx] + h2 * cos_s
+        c[r + 3] = q[ty] - h1 * sin_t - q[sy] - h2 * sin_s
+
+
+# Scratch of body_accelerations: C (8×14), C M⁻¹ Cᵀ (8×8), joint forces F (8), c (8), f (14).
+_C, _SCHUR, _F_JOINT, _C_POS, _F_APPLIED, BODY_WORK_SIZE = 0, 112, 176, 184, 192, 206
+# Scratch of _walker_derivative: sin/cos (2×4), torques (6), neuron outputs y (12), Feed (12), body's.
+_TRIG, _TORQUES, _Y, _FEED, _BODY, WORK_SIZE = 0, 8, 14, 26, 38, 38 + BODY_WORK_SIZE
+
+
+@njit(cache=True)
+def body_accelerations(body, inverse_mass, q, qd, trig, ground, torques, qdd, work):
+    """q̈ of one walker into ``qdd`` (body.accelerations) for ground forces (Fg1, Fg2, Fg3, Fg4) and
+    torques Tr1..Tr6; ``trig`` from _segment_trig(q), ``work`` scratch of BODY_WORK_SIZE whose C part
+    is zero on first use. Usable by any numba controller: it knows nothing of the CPG."""
+    M, m1, m2, l1, l2, b1, b2, bk, kk, kg, bg, g, alpha, I1, I2 = body
+    h1, h2 = l1 / 2, l2 / 2
+    C = work[_C:_SCHUR].reshape((8, 14))
+    schur = work[_SCHUR:_F_JOINT].reshape((8, 8))
+    joint_force, c, f = work[_F_JOINT:_C_POS], work[_C_POS:_F_APPLIED], work[_F_APPLIED:BODY_WORK_SIZE]
+
+    _joint_constraints(body, q, trig, c)
+    f[:] = 0.0
+    f[HIP_Y] = -M * g
+    for leg in range(2):
+        tx, ty, ta = LEG_COLUMNS[leg, 0], LEG_COLUMNS[leg, 1], LEG_COLUMNS[leg, 2]
+        sx, sy, sa = LEG_COLUMNS[leg, 3], LEG_COLUMNS[leg, 4], LEG_COLUMNS[leg, 5]
+        hip, knee, ankle = LEG_TORQUES[leg, 0], LEG_TORQUES[leg, 1], LEG_TORQUES[leg, 2]
+        fgx, fgy = ground[2 * leg], ground[2 * leg + 1]
+        sin_t, cos_t, sin_s, cos_s = trig[leg, 0], trig[leg, 1], trig[leg, 2], trig[leg, 3]
+        # Applied forces f (body.applied_forces).
+        knee_angle = q[ta] - q[sa]
+        knee_damping = (b2 + bk * max(0.0, knee_angle)) * (qd[ta] - qd[sa])
+        knee_stop = kk if knee_angle > 0 else 0.0
+        f[ty] = -m1 * g
+        f[ta] = -b1 * abs(q[ta] - math.pi / 2) * qd[ta] - knee_damping - knee_stop + torques[hip] + torques[knee]
+        f[sx] = fgx
+        f[sy] = fgy - m2 * g
+        f[sa] = -h2 * (fgx * sin_s + fgy * cos_s) + knee_damping + knee_stop - torques[knee] - torques[ankle]
+        # Constraint Jacobian C (body.constraint_jacobian); entries never written stay zero.
+        r = LEG_FIRST_ROW[leg]
+        C[r, HIP_X], C[r, tx], C[r, ta] = 1.0, -1.0, -h1 * sin_t
+        C[r + 1, HIP_Y], C[r + 1, ty], C[r + 1, ta] = 1.0, -1.0, -h1 * cos_t
+        C[r + 2, tx], C[r + 2, ta], C[r + 2, sx], C[r + 2, sa] = 1.0, -h1 * sin_t, -1.0, -h2 * sin_s
+        C[r + 3, ty], C[r + 3, ta], C[r + 3, sy], C[r + 3, sa] = 1.0, -h1 * cos_t, -1.0, -h2 * cos_s
+        # Start γ with -Ċ q̇ (body.constraint_velocity_product).
+        wt2, ws2 = qd[ta] ** 2, qd[sa] ** 2
+        joint_force[r] = h1 * cos_t * wt2
+        joint_force[r + 1] = -h1 * sin_t * wt2
+        joint_force[r + 2] = h1 * cos_t * wt2 + h2 * cos_s * ws2
+        joint_force[r + 3] = -h1 * sin_t * wt2 - h2 * sin_s * ws2
+
+    # rhs = γ - C M⁻¹ f with γ = -Ċ q̇ - 2α C q̇ - α² c; schur = C M⁻¹ Cᵀ,
+    # the sums running over the non-zero columns of row i only.
+    for i in range(8):
+        c_qd, c_minv_f = 0.0, 0.0
+        for n in range(ROW_NONZERO_COUNT[i]):
+            k = ROW_NONZERO_COLUMNS[i, n]
+            c_qd += C[i, k] * qd[k]
+            c_minv_f += C[i, k] * inverse_mass[k] * f[k]
+        joint_force[i] += -2 * alpha * c_qd - alpha ** 2 * c[i] - c_minv_f
+        for j in range(i + 1):
+            total = 0.0
+            for n in range(ROW_NONZERO_COUNT[i]):
+                k = ROW_NONZERO_COLUMNS[i, n]
+                total += C[i, k] * inverse_mass[k] * C[j, k]
+            schur[i, j] = total
+    # Cholesky schur = L Lᵀ (lower triangle, in place), then solve L Lᵀ F = rhs in place.
+    for j in range(8):
+        d = schur[j, j]
+        for k in range(j):
+            d -= schur[j, k] ** 2
+        schur[j, j] = math.sqrt(d)
+        for i in range(j + 1, 8):
+            total = schur[i, j]
+            for k in range(j):
+                total -= schur[i, k] * schur[j, k]
+            schur[i, j] = total / schur[j, j]
+    for i in range(8):
+        for k in range(i):
+            joint_force[i] -= schur[i, k] * joint_force[k]
+        joint_force[i] /= schur[i, i]
+    for i in range(7, -1, -1):
+        for k in range(i + 1, 8):
+            joint_force[i] -= schur[k, i] * joint_force[k]
+        joint_force[i] /= schur[i, i]
+    # q̈ = M⁻¹ (f + Cᵀ F), Cᵀ F gathered over the non-zero entries of C.
+    for i in range(8):
+        for n in range(ROW_NONZERO_COUNT[i]):
+            k = ROW_NONZERO_COLUMNS[i, n]
+            f[k] += C[i, k] * joint_force[i]
+    for k in range(14):
+        qdd[k] = inverse_mass[k] * f[k]
+
+
+@njit(cache=True)
+def _neurons(params, q, qd, u, v, u0, h_right, h_left, u_rate, v_rate, torques, y, feed):
+    """u̇, v̇ (cpg.neuron_derivative) and Tr1..Tr6 (cpg.joint_torques) of one walker.
+
+    τ u̇ = -u + W y - β v + u0 + Feed, τ' v̇ = -v + y, y = max(0, u).
+    """
+    weights, tau, tau_prime, beta = params.weights, params.tau, params.tau_prime, params.beta
+    _feedback(params.feedback_gains, q, qd, h_right, h_left, feed)
+    for i in range(N_NEURONS):
+        y[i] = max(0.0, u[i])
+    for i in range(N_NEURONS):
+        synaptic = 0.0
+        for j in range(N_NEURONS):
+            synaptic += weights[i, j] * y[j]
+        u_rate[i] = (-u[i] + synaptic - beta * v[i] + u0 + feed[i]) / tau[i]
+        v_rate[i] = (-v[i] + y[i]) / tau_prime[i]
+    p_hf, p_he, p_kf, p_ke, p_af, p_ae = params.torque_gains
+    torques[0] = p_he * y[1] - p_hf * y[0]
+    torques[1] = p_he * y[3] - p_hf * y[2]
+    torques[2] = p_ke * y[5] - p_kf * y[4]
+    torques[3] = p_ke * y[7] - p_kf * y[6]
+    torques[4] = (p_ae * y[9] - p_af * y[8]) * h_right
+    torques[5] = (p_ae * y[11] - p_af * y[10]) * h_left
+
+
+@njit(cache=True)
+def _walker_derivative(s, anchors, u0, params, ds, work):
+    """ds/dt of one walker into ``ds`` (cpg.walker_derivative); ``work`` is scratch of WORK_SIZE."""
+    body = params.body
+    q, qd, u, v = s[:14], s[14:U_START], s[U_START:V_START], s[V_START:]
+    trig = work[_TRIG:_TORQUES].reshape((2, 4))
+    torques, y, feed = work[_TORQUES:_Y], work[_Y:_FEED], work[_FEED:_BODY]
+    _segment_trig(q, trig)
+    # Ground forces and contact hR = h(Fg2), hL = h(Fg4) (body.ground_forces, body.contact_flags).
+    fg_right, fg_left = _ground_force(body, q, qd, trig, anchors, 0), _ground_force(body, q, qd, trig, anchors, 1)
+    h_right = 1.0 if fg_right[1] > 0 else 0.0
+    h_left = 1.0 if fg_left[1] > 0 else 0.0
+    _neurons(params, q, qd, u, v, u0, h_right, h_left, ds[U_START:V_START], ds[V_START:], torques, y, feed)
+    ground = (fg_right[0], fg_right[1], fg_left[0], fg_left[1])
+    body_accelerations(body, params.inverse_mass, q, qd, trig, ground, torques, ds[14:U_START], work[_BODY:])
+    ds[:14] = qd
+
+
+@njit(cache=True)
+def _walker_step(s, anchors, u0, params, dt, use_rk4, out, stages, work):
+    """One integrator step of one walker into ``out`` (integrators.rk4_step / euler_step);
+    ``stages`` is scratch (5, N_STATE)."""
+    k1, k2, k3, k4, trial = stages[0], stages[1], stages[2], stages[3], stages[4]
+    _walker_derivative(s, anchors, u0, params, k1, work)
+    if not use_rk4:
+        for i in range(N_STATE):
+            out[i] = s[i] + dt * k1[i]
+        return
+    for i in range(N_STATE):
+        trial[i] = s[i] + dt / 2 * k1[i]
+    _walker_derivative(trial, anchors, u0, params, k2, work)
+    for i in range(N_STATE):
+        trial[i] = s[i] + dt / 2 * k2[i]
+    _walker_derivative(trial, anchors, u0, params, k3, work)
+    for i in range(N_STATE):
+        trial[i] = s[i] + dt * k3[i]
+    _walker_derivative(trial, anchors, u0, params, k4, work)
+    for i in range(N_STATE):
+        out[i] = s[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, record_every, half_step,
+                fall_height, active, min_hip, max_drift, half_x, rec_hip, rec_angles, rec_contact):
+    """Advance B walkers from global step ``first_step`` by ``n_steps`` (simulate.simulate_walkers).
+
+    ``states`` (B, N_STATE), ``anchors`` (B, 4) are updated in place. Before each global step n with
+    n % record_every == 0 the walker is recorded into row n // record_every of rec_hip (·, B, 2),
+    rec_angles (·, B, 4) and rec_contact (·, B, 2); before step ``half_step`` its hip x goes to
+    ``half_x``. A walker whose hip drops below ``fall_height`` or whose state turns non-finite
+    is frozen (``active`` set False); ``min_hip`` and ``max_drift`` (max |c|) accumulate per step.
+    """
+    body = params.body
+    work = np.zeros(WORK_SIZE)
+    stages = np.empty((5, N_STATE))
+    new = np.empty(N_STATE)
+    c = np.empty(8)
+    trig = np.empty((2, 4))
+    for b in range(states.shape[0]):
+        s, anchor = states[b], anchors[b]
+        q, qd = s[:14], s[14:U_START]
+        for n in range(first_step, first_step + n_steps):
+            if n % record_every == 0:
+                _segment_trig(q, trig)
+                row = n // record_every
+                rec_hip[row, b, 0], rec_hip[row, b, 1] = s[HIP_X], s[HIP_Y]
+                for k in range(4):
+                    rec_angles[row, b, k] = s[ANGLE_COLUMNS[k]]
+                for leg in range(2):
+                    rec_contact[row, b, leg] = _ground_force(body, q, qd, trig, anchor, leg)[1] > 0
+            if n == half_step:
+                half_x[b] = s[HIP_X]
+            if not active[b]:
+                continue
+            _walker_step(s, anchor, u0[b], params, dt, use_rk4, new, stages, work)
+            finite = True
+            for i in range(N_STATE):
+                finite = finite and math.isfinite(new[i])
+            if not finite:
+                active[b] = False
+                continue
+            s[:] = new
+            _segment_trig(q, trig)
+            # Anchors follow a foot above ground and stay frozen below (body.update_anchors).
+            for leg in range(2):
+                x, y, _, _ = _foot(body, q, qd, trig, leg)
+                if y >= 0:
+                    anchor[2 * leg], anchor[2 * leg + 1] = x, y
+            _joint_constraints(body, q, trig, c)
+            for i in range(8):
+                max_drift[b] = max(max_drift[b], abs(c[i]))
+            min_hip[b] = min(min_hip[b], s[HIP_Y])
+            if s[HIP_Y] < fall_height:
+                active[b] = False

@@ -1,0 +1,127 @@
+"""Training and test data of chapter 4 (SPEC §5): CPG-walked limb angles, filtered and decimated.
+
+θ1..θ4 are recorded at the simulation rate (10 kHz at dt = 1e-4 s) for the 8 training and 8 test u0
+values in one batched run, low-passed with a 401-tap linear-phase FIR from ``scipy.signal.firwin``
+applied with its 200-sample delay compensated (so zero-phase: the angles are not delayed), and every
+100th sample is kept (100 Hz). The default cutoff, 40 Hz = 0.8 × the new Nyquist rate (MATLAB's
+``decimate`` convention), keeps the gait's harmonics (99 % of the signal lies below 5 Hz; the FIR
+passes 10 Hz at 0.97) while attenuating what would alias (60 Hz at 0.13, 80 Hz and up below 0.006).
+Results are cached on disk, keyed by a hash of everything that shaped them, so a second call is
+instant and a changed parameter never serves stale data.
+"""
+import dataclasses
+import hashlib
+import json
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional, Sequence, Union
+
+import numpy as np
+import scipy.signal
+import torch
+
+from leakyrnn.checkpoint import atomic_writer
+
+from .body import BodyParams
+from .cpg import CPGParams
+from .integrators import check_dt, check_integrator
+from .simulate import simulate_walkers
+
+TRAIN_U0 = (4.0, 4.3, 4.7, 5.0, 5.3, 5.7, 6.0, 6.3)
+TEST_U0 = (4.15, 4.5, 4.85, 5.15, 5.5, 5.85, 6.15, 6.45)
+FORMAT_VERSION = 1  # part of the cache key: bump it whenever the simulation or filtering code changes
+
+
+@dataclass
+class WalkingData:
+    """Decimated joint angles: ``*_angles`` (T, B, 4) float64, time-major, θ1..θ4 per walker;
+    ``*_u0`` (B,); sample k is at k / sample_hz seconds from the standing start."""
+
+    train_u0: torch.Tensor
+    train_angles: torch.Tensor
+    test_u0: torch.Tensor
+    test_angles: torch.Tensor
+    sample_hz: float
+    seconds: float
+
+
+def lowpass_taps(taps: int, cutoff_hz: float, sample_hz: float) -> np.ndarray:
+    """A symmetric (type I) FIR low-pass from ``scipy.signal.firwin`` (Hamming window)."""
+    if taps < 3 or taps % 2 == 0:
+        raise ValueError(f"taps must be an odd number >= 3 (a symmetric FIR with integer delay), got {taps}")
+    if not 0 < cutoff_hz < sample_hz / 2:
+        raise ValueError(f"cutoff_hz must lie in (0, {sample_hz / 2}) Hz, got {cutoff_hz}")
+    return scipy.signal.firwin(taps, cutoff_hz, fs=sample_hz)
+
+
+def zero_phase_lowpass(signal: np.ndarray, taps: np.ndarray) -> np.ndarray:
+    """Filter ``signal`` along axis 0 with symmetric ``taps``, delay compensated (zero phase).
+
+    The ends are extended by odd reflection (as ``scipy.signal.filtfilt`` pads) so the filter
+    sees no jump; a 'valid' convolution of the padded signal then lines up with the original.
+    """
+    half = (len(taps) - 1) // 2
+    if signal.shape[0] <= half:
+        raise ValueError(f"signal of {signal.shape[0]} samples is too short for a {len(taps)}-tap filter")
+    head = 2 * signal[:1] - signal[half:0:-1]
+    tail = 2 * signal[-1:] - signal[-2:-half - 2:-1]
+    padded = np.concatenate([head, signal, tail], axis=0)
+    kernel = taps.reshape((-1,) + (1,) * (signal.ndim - 1))
+    return scipy.signal.fftconvolve(padded, kernel, mode="valid", axes=0)
+
+
+def default_cache_dir() -> Path:
+    """$LEAKYRNN_CACHE if set, else ~/.cache/leakyrnn."""
+    return Path(os.environ.get("LEAKYRNN_CACHE", Path.home() / ".cache" / "leakyrnn"))
+
+
+def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, test_u0: Sequence[float] = TEST_U0,
+                 dt: float = 1e-4, integrator: str = "rk4", taps: int = 401, cutoff_hz: float = 40.0,
+                 sample_hz: float = 100.0, body: BodyParams = BodyParams(), cpg: CPGParams = CPGParams(),
+                 cache_dir: Optional[Union[str, Path]] = None,
+                 progress: Optional[Callable[[int, int], None]] = None) -> WalkingData:
+    """The SPEC §5 data set: walk all u0 in one batch, filter, decimate to ``sample_hz``; cached."""
+    dt = check_dt(dt)
+    check_integrator(integrator)
+    step_hz = 1.0 / dt
+    factor = round(step_hz / sample_hz)
+    if not sample_hz > 0 or factor < 1 or abs(factor * sample_hz - step_hz) > 1e-6 * step_hz:
+        raise ValueError(f"sample_hz = {sample_hz} must divide the step rate 1/dt = {step_hz}")
+    if not 0 < cutoff_hz < sample_hz / 2:
+        raise ValueError(f"cutoff_hz = {cutoff_hz} must lie in (0, {sample_hz / 2}) Hz, below the new Nyquist rate")
+    filter_taps = lowpass_taps(taps, cutoff_hz, step_hz)
+    train, test = [float(u) for u in train_u0], [float(u) for u in test_u0]
+    if not train or not test:
+        raise ValueError("train_u0 and test_u0 must each hold at least one value")
+    key = {"format": FORMAT_VERSION, "seconds": float(seconds), "train_u0": train, "test_u0": test, "dt": dt,
+           "integrator": integrator, "taps": taps, "cutoff_hz": float(cutoff_hz), "window": "hamming",
+           "sample_hz": float(sample_hz), "body": dataclasses.asdict(body), "cpg": dataclasses.asdict(cpg)}
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+    path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = path / f"biped_walking_{digest}.npz"
+    if path.exists():
+        with np.load(path) as stored:
+            arrays = {name: stored[name] for name in stored.files}
+    else:
+        arrays = _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress)
+        with atomic_writer(path) as file:
+            np.savez(file, **arrays)
+    n_train = len(train)
+    return WalkingData(train_u0=torch.tensor(train, dtype=torch.float64),
+                       train_angles=torch.from_numpy(arrays["angles"][:, :n_train].copy()),
+                       test_u0=torch.tensor(test, dtype=torch.float64),
+                       test_angles=torch.from_numpy(arrays["angles"][:, n_train:].copy()),
+                       sample_hz=float(sample_hz), seconds=float(seconds))
+
+
+def _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress) -> dict:
+    """One batched walk at the step rate, filtered and decimated: {"angles": (T, B, 4)}."""
+    walk = simulate_walkers(train + test, seconds, dt=dt, integrator=integrator, record_hz=step_hz,
+                            body=body, cpg=cpg, progress=progress)
+    if walk.fell.any():
+        fallen = [u for u, fell in zip(train + test, walk.fell.tolist()) if fell]
+        warnings.warn(f"the CPG walker fell at u0 = {fallen}; its angles are not a walking pattern")
+    filtered = zero_phase_lowpass(walk.angles.numpy(), filter_taps)
+    return {"angles": np.ascontiguousarray(filtered[::factor])}
