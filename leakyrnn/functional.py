@@ -113,6 +113,8 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
             if grads is not None:
                 return (*grads, None, None, None)
         a = ctx.dt / tau
+        if pre_activations is None:  # the kernels kept s(x) of a sigmoid instead of x
+            pre_activations = states[:-1] @ weight.t()
         a_sigma_prime = a * activation.derivative(pre_activations)
         if ctx.use_kernel:
             z0, deltas, adjoints = kernels.adjoint_recursion(

@@ -4,33 +4,37 @@ The Euler recursion (2.12)-(2.14) and the adjoint recursion (2.19) are sequentia
 loops over T steps of tiny (B, N) matrix products.  As torch ops every step costs
 several microseconds of dispatch while its arithmetic is a fraction of one.  Here
 the loops run as numba-compiled functions on numpy views of the (contiguous, CPU)
-torch tensors: one BLAS call for the (B, N) x (N, N) product of each step, and the
-elementwise work (σ, σ', the Euler update, the adjoint update) in flat loops over
-the B·N entries of a step, which LLVM vectorises.
+torch tensors: one BLAS call (numba's ``np.dot``, scipy's OpenBLAS) for the
+(B, N) x (N, N) product of each step, and the elementwise work (σ, σ', the Euler
+update, the adjoint update) in flat loops over the B·N entries of a step, which
+LLVM vectorises.  Single-threaded; every BLAS call stays below OpenBLAS's
+threading threshold at the thesis's sizes.
 
-- :func:`supports` says whether the kernels can take a call: numba (and the BLAS
-  numba's ``np.dot`` uses, from scipy) importable, CPU tensors of dtype
-  float32/float64, a built-in activation (matched by ``activation.name``, with
-  ``activation.scale`` the gain or slope), and the kernels not switched off.
-  Otherwise :mod:`leakyrnn.functional` runs its torch loops, which compute the same
-  numbers.
+- :func:`supports` says whether the kernels can take a call: numba (and scipy's
+  BLAS) importable, CPU tensors of dtype float32/float64, a built-in activation
+  (matched by ``activation.name``, with ``activation.scale`` the gain or slope),
+  and the kernels not switched off.  Otherwise :mod:`leakyrnn.functional` runs its
+  torch loops, which compute the same numbers.
 - ``LEAKYRNN_DISABLE_KERNEL=1`` in the environment switches the kernels off;
   :func:`set_enabled` and the context manager :func:`disabled` do it in code.
 - Nothing is compiled at import, and numba is not even imported: the first call
-  compiles (seconds), and ``cache=True`` keeps the machine code on disk for later
-  processes.
+  compiles (a few seconds), and ``cache=True`` keeps the machine code on disk for
+  later processes.
 - :func:`euler_forward` and :func:`adjoint_recursion` are drop-in replacements of
   the torch loops of the same names in :mod:`leakyrnn.functional`.
-  :func:`bptt_backward` is the whole backward of
-  :class:`~leakyrnn.functional.LeakyIntegratorBPTT` in one pass: it evaluates σ and
-  σ' inside the adjoint loop and accumulates ∂L/∂a and ∂L/∂I there, instead of the
-  half-dozen full-size torch passes the generic backward makes.
+  :func:`bptt_forward` and :func:`bptt_backward` are what
+  :class:`~leakyrnn.functional.LeakyIntegratorBPTT` uses: the forward also keeps
+  s(x) = 1 / (1 + e^-x) of a sigmoid, and the backward is one pass that forms σ and
+  σ' from it, accumulates ∂L/∂W (BLAS over blocks of steps), ∂L/∂τ and ∂L/∂I, instead
+  of the half-dozen full-size torch passes of the generic backward.
+- A backward that has to build a graph (``create_graph=True``) is left to the torch
+  code, as are tensors of mixed dtypes or devices.
 
-No fastmath: the arithmetic is ordinary IEEE float arithmetic in the same order as
-the torch loops except inside the BLAS products and sums (as in torch itself).  The
-sigmoid uses an exp of our own (Cody-Waite reduction and a degree-13 Taylor
-polynomial, within ~1 ulp of the C library's, but vectorisable); float64 results
-agree with the torch loops to ~1e-15 relative.
+No fastmath: IEEE arithmetic, in the torch loops' order except inside the BLAS
+products and the sums (where torch's own order is its BLAS's too).  The sigmoid uses
+an exp of our own (Cody-Waite reduction and a degree-13 Taylor polynomial, within
+~1 ulp of the C library's, but vectorisable).  float64 results agree with the torch
+loops to ~1e-15 relative.
 """
 
 from __future__ import annotations
@@ -38,6 +42,8 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import threading
+import warnings
 
 import numpy as np
 import torch
@@ -50,6 +56,7 @@ _SIGMOID, _LINEAR, _RELU = 0, 1, 2
 _CODES = {"sigmoid": _SIGMOID, "scaled_sigmoid": _SIGMOID, "linear": _LINEAR, "relu": _RELU}
 _DTYPES = (torch.float32, torch.float64)
 
+_lock = threading.Lock()
 _state = {"compiled": None, "import_failed": False, "enabled": True, "save_sigmoid": True}
 
 # Constants of the exp below (fdlibm's split of ln 2: n * _LN2_HI is exact for |n| < 2^20).
@@ -113,15 +120,20 @@ def supports(weight, activation) -> bool:
 # C-contiguous; "flat" arrays are the B·N entries of one step.
 
 def _exp_neg(x, out, bits):
-    """out[m] = exp(-x[m]) (float64 out, int64 scratch ``bits``), vectorisable, ~1 ulp."""
+    """out[m] = exp(-x[m]) (float64 ``out``, int64 scratch ``bits`` of shape (2, size)).
+
+    Vectorisable, within ~1 ulp over the whole range (subnormal results included):
+    -x = n ln 2 + t, |t| <= ln 2 / 2, exp(t) by a degree-13 Taylor polynomial, and
+    2^n = 2^n1 · 2^n2 built from exponent bits (two factors keep each one normal).
+    """
     size = x.shape[0]
     for m in range(size):
         v = -x[m]
         w = v
-        if w > 708.0:
-            w = 708.0
-        if w < -708.0:
-            w = -708.0
+        if w > 710.0:
+            w = 710.0
+        if w < -746.0:
+            w = -746.0
         if w != w:
             w = 0.0  # NaN: any n will do, t carries the NaN
         n = math.floor(w * _LOG2E + 0.5)
@@ -142,11 +154,15 @@ def _exp_neg(x, out, bits):
         p = p * t + 1.0
         p = p * t + 1.0
         out[m] = p
-        bits[m] = (n + 1023) << 52  # the bits of 2^n
-    two_n = bits.view(np.float64)
+        half = n >> 1
+        bits[0, m] = (half + 1023) << 52  # the bits of 2^n1, n1 = floor(n / 2)
+        bits[1, m] = (n - half + 1023) << 52  # the bits of 2^n2, n2 = n - n1
+    scale = bits.view(np.float64)
+    first = scale[0]
+    second = scale[1]
     for m in range(size):
         v = -x[m]
-        e = out[m] * two_n[m]
+        e = (out[m] * first[m]) * second[m]
         if v > _EXP_MAX:
             e = math.inf
         if v < _EXP_MIN:
@@ -199,52 +215,74 @@ def _normalise_rows(z, threshold):
         _normalise(z[b], threshold)
 
 
-def _forward_loop(weight_t, a_flat, inputs, states, pre_activations, sigmoid, store_sigmoid,
-                  code, scale):
+def _tile(vector, batch, dtype):
+    """(B·N,) copies of the (N,) ``vector`` for every pattern, matching a flat (B, N) step."""
+    n = vector.shape[0]
+    flat = np.empty(batch * n, dtype=dtype)
+    for b in range(batch):
+        for i in range(n):
+            flat[b * n + i] = vector[i]
+    return flat
+
+
+def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
+                  store_sigmoid, code, scale):
     """states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a).
 
-    With ``store_sigmoid`` (sigmoid activations) ``sigmoid[k]`` gets s = 1 / (1 + e^-x(k)),
-    from which the backward forms σ = gain · s and σ' = gain · s · (1 - s) without an exp.
+    x(k) goes to ``pre_activations[k]``, or with ``store_pre`` false to the scratch
+    ``pre_activations[0]``.  With ``store_sigmoid`` (sigmoid activations) ``sigmoid[k]``
+    gets s = 1 / (1 + e^-x(k)), from which the backward forms σ = gain · s and
+    σ' = gain · s · (1 - s) without an exp.
     """
     steps, batch, n_input = inputs.shape
     n = weight_t.shape[0]
     size = batch * n
     drive = np.empty(size, dtype=np.float64)
-    bits = np.empty(size, dtype=np.int64)
+    bits = np.empty((2, size), dtype=np.int64)
+    a_flat = _tile(a, batch, states.dtype)
+    external = np.zeros(size, dtype=states.dtype)  # I(k) on the input neurons, 0 elsewhere
     for k in range(steps):
-        y = states[k]
-        x = pre_activations[k]
-        np.dot(y, weight_t, x)  # x(k) = y(k) Wᵀ, one BLAS call
+        y = states[k].reshape(size)
+        x = pre_activations[k if store_pre else 0]
+        np.dot(states[k], weight_t, x)  # x(k) = y(k) Wᵀ, one BLAS call
         x_flat = x.reshape(size)
+        for b in range(batch):
+            for i in range(n_input):
+                external[b * n + i] = inputs[k, b, i]
+        y_next = states[k + 1].reshape(size)
         if store_sigmoid:
             s_out = sigmoid[k].reshape(size)
             _exp_neg(x_flat, drive, bits)
             for m in range(size):
                 s = 1.0 / (1.0 + drive[m])
                 s_out[m] = s
-                drive[m] = scale * s
+                d = scale * s + external[m]  # + 0.0 is exact off the input neurons
+                am = a_flat[m]
+                ym = y[m]
+                diff = d - ym
+                if abs(am) < 0.5:  # torch.lerp's two-sided formula
+                    y_next[m] = ym + am * diff
+                else:
+                    y_next[m] = d - diff * (1.0 - am)
         else:
             _sigma(x_flat, drive, drive, code, scale, bits, False)
-        for b in range(batch):
-            for i in range(n_input):
-                drive[b * n + i] += inputs[k, b, i]
-        y_flat = y.reshape(size)
-        y_next = states[k + 1].reshape(size)
-        for m in range(size):  # torch.lerp's two-sided formula
-            am = a_flat[m]
-            ym = y_flat[m]
-            diff = drive[m] - ym
-            if abs(am) < 0.5:
-                y_next[m] = ym + am * diff
-            else:
-                y_next[m] = drive[m] - diff * (1.0 - am)
+            for m in range(size):
+                d = drive[m] + external[m]
+                am = a_flat[m]
+                ym = y[m]
+                diff = d - ym
+                if abs(am) < 0.5:
+                    y_next[m] = ym + am * diff
+                else:
+                    y_next[m] = d - diff * (1.0 - am)
 
 
-def _adjoint_loop(weight, one_minus_a_flat, a_sigma_prime, grad_states, threshold,
-                  use_threshold, z, deltas, adjoints):
+def _adjoint_loop(weight, a, a_sigma_prime, grad_states, threshold, use_threshold, z,
+                  deltas, adjoints):
     """z holds e(T) on entry and z(0) on exit; fill δ(k) and adjoints[k] = z(k+1), k = T-1 .. 0."""
     steps, batch, n = grad_states.shape
     size = batch * n
+    one_minus_a_flat = _tile(1.0 - a, batch, z.dtype)
     z_flat = z.reshape(size)
     z_new = np.empty(size, dtype=z.dtype)
     product = np.empty((batch, n), dtype=z.dtype)
@@ -273,66 +311,69 @@ def _adjoint_loop(weight, one_minus_a_flat, a_sigma_prime, grad_states, threshol
         _normalise_rows(z, threshold)
 
 
-def _backward_loop(weight, a_flat, one_minus_a_flat, inputs, states, pre_activations,
-                   sigmoid, have_sigmoid, grad_states, code, scale, threshold, use_threshold,
-                   chunk, z, grad_weight, grad_inputs, grad_a_flat):
-    """The whole adjoint pass (2.19)-(2.21).
+def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, have_sigmoid,
+                   grad_states, code, scale, threshold, use_threshold, chunk,
+                   z, grad_weight, grad_tau, grad_inputs):
+    """The whole adjoint pass (2.19)-(2.21), a = dt / τ.
 
     z holds e(T) on entry and z(0) on exit.  Fills ∂L/∂W = Σ_k δ(k) y(k)ᵀ (BLAS, over
     blocks of ``chunk`` steps whose δ stay in cache), ∂L/∂I(k) = a ⊙ z(k+1), and
-    grad_a_flat (B·N) = Σ_k z(k+1) ⊙ (σ(x(k)) + I(k) - y(k)) per entry.  With
+    ∂L/∂τ = -∂L/∂a · dt / τ² with ∂L/∂a = Σ_k z(k+1) ⊙ (σ(x(k)) + I(k) - y(k)).  With
     ``have_sigmoid``, ``sigmoid`` holds s(x(k)) from the forward.
     """
     steps, batch, n = grad_states.shape
     n_input = inputs.shape[2]
     size = batch * n
-    z_flat = z.reshape(size)
+    a = np.empty(n, dtype=z.dtype)
+    for i in range(n):
+        a[i] = (1.0 / tau[i]) * dt  # as torch evaluates dt / tau
+    a_flat = _tile(a, batch, z.dtype)
+    one_minus_a_flat = _tile(1.0 - a, batch, z.dtype)
+    grad_a_flat = np.zeros(size, dtype=np.float64)
+    external = np.zeros(size, dtype=z.dtype)  # I(k) on the input neurons, 0 elsewhere
+    no_error = np.zeros(size, dtype=z.dtype)  # e(0): y(0) gets no direct error here
     sig = np.empty(size, dtype=np.float64)
     dsig = np.empty(size, dtype=np.float64)
-    bits = np.empty(size, dtype=np.int64)
-    z_new = np.empty(size, dtype=z.dtype)
+    bits = np.empty((2, size), dtype=np.int64)
+    z_flat = z.reshape(size)
     product = np.empty((batch, n), dtype=z.dtype)
     product_flat = product.reshape(size)
     block = np.empty((chunk, batch, n), dtype=z.dtype)  # δ of the current block of steps
     block_weight = np.empty((n, n), dtype=z.dtype)
-    for m in range(size):
-        grad_a_flat[m] = 0.0
     for i in range(n):
         for j in range(n):
             grad_weight[i, j] = 0.0
     for k in range(steps - 1, -1, -1):
         if use_threshold:
             _normalise_rows(z, threshold)
+        for b in range(batch):
+            for i in range(n_input):
+                external[b * n + i] = inputs[k, b, i]
+                grad_inputs[k, b, i] = a_flat[i] * z[b, i]
+        y = states[k].reshape(size)
+        e = grad_states[k - 1].reshape(size) if k > 0 else no_error
+        first = (k // chunk) * chunk
+        delta_k = block[k - first]
+        delta = delta_k.reshape(size)
         if have_sigmoid:
             s_in = sigmoid[k].reshape(size)
             for m in range(size):
                 s = s_in[m]
-                sig[m] = scale * s
-                dsig[m] = scale * s * (1.0 - s)
+                sg = scale * s
+                zm = z_flat[m]
+                delta[m] = zm * (a_flat[m] * (sg * (1.0 - s)))
+                grad_a_flat[m] += zm * ((sg + external[m]) - y[m])
+                z_flat[m] = e[m] + one_minus_a_flat[m] * zm
         else:
             _sigma(pre_activations[k].reshape(size), sig, dsig, code, scale, bits, True)
-        for b in range(batch):
-            for i in range(n_input):
-                sig[b * n + i] += inputs[k, b, i]  # now the drive σ(x) + I
-                grad_inputs[k, b, i] = a_flat[i] * z[b, i]
-        y = states[k].reshape(size)
-        first = (k // chunk) * chunk
-        delta_k = block[k - first]
-        delta = delta_k.reshape(size)
-        for m in range(size):
-            zm = z_flat[m]
-            delta[m] = zm * (a_flat[m] * dsig[m])
-            grad_a_flat[m] += zm * (sig[m] - y[m])
-        if k > 0:
-            e = grad_states[k - 1].reshape(size)
             for m in range(size):
-                z_new[m] = e[m] + one_minus_a_flat[m] * z_flat[m]
-        else:
-            for m in range(size):
-                z_new[m] = 0.0 + one_minus_a_flat[m] * z_flat[m]
+                zm = z_flat[m]
+                delta[m] = zm * (a_flat[m] * dsig[m])
+                grad_a_flat[m] += zm * ((sig[m] + external[m]) - y[m])
+                z_flat[m] = e[m] + one_minus_a_flat[m] * zm
         np.dot(delta_k, weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
         for m in range(size):
-            z_flat[m] = z_new[m] + product_flat[m]
+            z_flat[m] += product_flat[m]
         if k == first:  # (2.20) for the block: Σ_k δ(k) y(k)ᵀ, one BLAS call
             length = min(chunk, steps - first)
             rows = length * batch
@@ -343,6 +384,11 @@ def _backward_loop(weight, a_flat, one_minus_a_flat, inputs, states, pre_activat
                     grad_weight[i, j] += block_weight[i, j]
     if use_threshold:
         _normalise_rows(z, threshold)
+    for i in range(n):  # (2.21)
+        grad_a = 0.0
+        for b in range(batch):
+            grad_a += grad_a_flat[b * n + i]
+        grad_tau[i] = -grad_a * dt / (tau[i] * tau[i])
 
 
 def _kernels():
@@ -350,22 +396,51 @@ def _kernels():
     compiled = _state["compiled"]
     if compiled is not None or _state["import_failed"]:
         return compiled
+    with _lock:
+        if _state["compiled"] is None and not _state["import_failed"]:
+            _load()
+    return _state["compiled"]
+
+
+def _load():
     try:
-        import numba
-        import scipy.linalg.cython_blas  # noqa: F401  (numba's np.dot calls this BLAS)
+        _compile_lazily()
     except Exception:  # numba or scipy missing or broken: the torch loops take over
-        _state["import_failed"] = True
-        return None
+        _state["compiled"], _state["import_failed"] = None, True
+
+
+def _compile_lazily():
+    import numba
+    import scipy.linalg.cython_blas  # noqa: F401  (numba's np.dot calls this BLAS)
+
     options = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
     module = globals()
-    for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows"):
+    for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile"):
         function = module[name]
         if not isinstance(function, numba.core.registry.CPUDispatcher):
             module[name] = numba.njit(**options)(function)
     compiled = {name: numba.njit(**options)(module[name])
                 for name in ("_forward_loop", "_adjoint_loop", "_backward_loop")}
     _state["compiled"] = compiled
-    return compiled
+
+
+def _run(name, *args) -> bool:
+    """Run compiled loop ``name``; False (and the kernels off for good) if numba fails to compile it."""
+    compiled = _kernels()
+    if compiled is None:
+        return False
+    try:
+        compiled[name](*args)
+    except Exception as error:
+        from numba.core.errors import NumbaError
+
+        if not isinstance(error, NumbaError):
+            raise
+        warnings.warn(f"leakyrnn: the compiled loops failed to build ({type(error).__name__}); "
+                      "using the torch loops instead", RuntimeWarning, stacklevel=3)
+        _state["compiled"], _state["import_failed"] = None, True
+        return False
+    return True
 
 
 # --------------------------------------------------------------------------- wrappers
@@ -374,84 +449,103 @@ def _array(tensor: torch.Tensor) -> np.ndarray:
     return tensor.detach().contiguous().numpy()
 
 
-def _flat(vector: torch.Tensor, n: int, batch: int, dtype) -> np.ndarray:
-    """The (N,) ``vector`` repeated for every pattern: (B·N,), matching a flat (B, N) step."""
-    vector = torch.broadcast_to(torch.as_tensor(vector).detach().to(dtype), (n,))
-    return vector.repeat(batch).numpy()
+def _vector(vector, n: int, dtype) -> np.ndarray:
+    """``vector`` (a tensor or number) as a contiguous (N,) array of ``dtype``."""
+    vector = torch.as_tensor(vector).detach()
+    if vector.dtype != dtype:
+        vector = vector.to(dtype)
+    if vector.shape != (n,):
+        vector = torch.broadcast_to(vector, (n,))
+    return vector.contiguous().numpy()
 
 
 def _usable(tensors, dtype) -> bool:
-    """All on CPU with ``dtype``, and no graph to build (a backward with create_graph)."""
+    """All on CPU with ``dtype``, and no graph to build (as in a backward with create_graph)."""
     if not all(t.device.type == "cpu" and t.dtype == dtype for t in tensors):
         return False
     return not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
 
 
-def bptt_forward(weight, a, inputs, y0, activation):
-    """:func:`euler_forward` plus what :func:`bptt_backward` can reuse: ``(states, pre_activations, saved)``.
+# The forward keeps s(x) of a sigmoid for the backward up to this size (beyond it, the
+# backward evaluates the exp again rather than hold another (T, B, N) tensor).
+_SAVE_MAX_BYTES = 256 << 20
 
-    ``saved`` is s(x(k)) = 1 / (1 + e^-x(k)) (T, B, N) for the sigmoids, None otherwise.
-    """
-    from . import functional
 
+def _forward(weight, a, inputs, y0, activation, keep_sigmoid):
+    """(states, pre_activations, saved) from the compiled loop, or None if it cannot run."""
     a = torch.as_tensor(a)
-    if not _usable((weight, a, inputs, y0), inputs.dtype) or inputs.dim() != 3:
-        return (*functional.euler_forward(weight, a, inputs, y0, activation), None)
+    if (not supports(weight, activation) or inputs.dim() != 3 or y0.dim() != 2
+            or not _usable((weight, a, inputs, y0), weight.dtype)):
+        return None
     steps, batch = inputs.shape[0], inputs.shape[1]
     n = weight.shape[0]
     code = _CODES[activation.name]
+    keep = (keep_sigmoid and code == _SIGMOID and _state["save_sigmoid"]
+            and steps * batch * n * weight.element_size() <= _SAVE_MAX_BYTES)
     states = inputs.new_empty(steps + 1, batch, n)
-    pre_activations = inputs.new_empty(steps, batch, n)
-    saved = inputs.new_empty(steps, batch, n) if code == _SIGMOID and _state["save_sigmoid"] else None
+    # Keeping s(x), the backward needs no x(k): x(k) goes to a one-step scratch.
+    pre_activations = inputs.new_empty(1 if keep else steps, batch, n)
+    saved = inputs.new_empty(steps, batch, n) if keep else None
     states[0] = y0
-    if steps > 0 and batch > 0:
-        _kernels()["_forward_loop"](
-            _array(weight.t()), _flat(a, n, batch, inputs.dtype), _array(inputs),
-            states.numpy(), pre_activations.numpy(),
-            (pre_activations if saved is None else saved).numpy(), saved is not None,
-            code, float(activation.scale))
+    if steps > 0 and batch > 0 and not _run(
+            "_forward_loop", _array(weight.t()), _vector(a, n, weight.dtype), _array(inputs),
+            states.numpy(), pre_activations.numpy(), not keep,
+            (pre_activations if saved is None else saved).numpy(), keep, code,
+            float(activation.scale)):
+        return None
+    if keep:
+        pre_activations = None
     return states, pre_activations, saved
 
 
 def euler_forward(weight, a, inputs, y0, activation):
     """The kernel version of :func:`leakyrnn.functional.euler_forward` (same arguments and results)."""
-    from . import functional
+    result = _forward(weight, a, inputs, y0, activation, keep_sigmoid=False)
+    if result is None:
+        from . import functional
 
-    a = torch.as_tensor(a)
-    if not _usable((weight, a, inputs, y0), inputs.dtype) or inputs.dim() != 3:
         return functional.euler_forward(weight, a, inputs, y0, activation)
-    steps, batch = inputs.shape[0], inputs.shape[1]
-    n = weight.shape[0]
-    states = inputs.new_empty(steps + 1, batch, n)
-    pre_activations = inputs.new_empty(steps, batch, n)
-    states[0] = y0
-    if steps > 0 and batch > 0:
-        _kernels()["_forward_loop"](
-            _array(weight.t()), _flat(a, n, batch, inputs.dtype), _array(inputs),
-            states.numpy(), pre_activations.numpy(), pre_activations.numpy(), False,
-            _CODES[activation.name], float(activation.scale))
-    return states, pre_activations
+    return result[:2]
+
+
+def bptt_forward(weight, a, inputs, y0, activation):
+    """:func:`euler_forward` plus what :func:`bptt_backward` reuses: ``(states, pre_activations, saved)``.
+
+    ``saved`` is s(x(k)) = 1 / (1 + e^-x(k)) (T, B, N) for the sigmoids (the backward
+    then needs no exp), None otherwise.  With ``saved``, ``pre_activations`` is None (it
+    would be a third (T, B, N) tensor the backward never reads); a backward that needs it
+    after all (:mod:`leakyrnn.functional`'s generic one) recomputes x(k) = W y(k) from the
+    states.
+    """
+    result = _forward(weight, a, inputs, y0, activation, keep_sigmoid=True)
+    if result is None:
+        from . import functional
+
+        return (*functional.euler_forward(weight, a, inputs, y0, activation), None)
+    return result
 
 
 def adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold):
     """The kernel version of :func:`leakyrnn.functional.adjoint_recursion` (same arguments and results)."""
-    from . import functional
-
     a = torch.as_tensor(a)
     steps = grad_states.shape[0]
-    if (not _usable((weight, a, a_sigma_prime, grad_states), grad_states.dtype) or steps == 0
-            or grad_states.dim() != 3 or a_sigma_prime.shape != grad_states.shape):
-        return functional.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
-    batch, n = grad_states.shape[1], grad_states.shape[2]
-    deltas = grad_states.new_empty(grad_states.shape)
-    adjoints = grad_states.new_empty(grad_states.shape)
-    z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
-    if batch > 0:
-        _kernels()["_adjoint_loop"](
-            _array(weight), _flat(1 - a, n, batch, grad_states.dtype), _array(a_sigma_prime),
-            _array(grad_states), 0.0 if threshold is None else float(threshold),
-            threshold is not None, z.numpy(), deltas.numpy(), adjoints.numpy())
-    return z, deltas, adjoints
+    if (enabled() and steps > 0 and grad_states.dim() == 3 and weight.dim() == 2
+            and a_sigma_prime.shape == grad_states.shape
+            and _usable((weight, a, a_sigma_prime, grad_states), weight.dtype)
+            and weight.dtype in _DTYPES):
+        batch, n = grad_states.shape[1], grad_states.shape[2]
+        deltas = grad_states.new_empty(grad_states.shape)
+        adjoints = grad_states.new_empty(grad_states.shape)
+        z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
+        if batch == 0 or _run(
+                "_adjoint_loop", _array(weight), _vector(a, n, weight.dtype),
+                _array(a_sigma_prime), _array(grad_states),
+                0.0 if threshold is None else float(threshold), threshold is not None,
+                z.numpy(), deltas.numpy(), adjoints.numpy()):
+            return z, deltas, adjoints
+    from . import functional
+
+    return functional.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
 
 
 # Steps per dW block: the block's GEMM (N x rows x N) stays under OpenBLAS's threading
@@ -470,30 +564,31 @@ def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_stat
     generic backward).
     """
     steps = grad_states.shape[0]
-    tensors = (weight, tau, inputs, states, pre_activations, grad_states)
+    tensors = (weight, tau, inputs, states, grad_states)
     if (not supports(weight, activation) or steps == 0 or grad_states.dim() != 3
-            or not _usable(tensors, weight.dtype) or grad_states.shape != pre_activations.shape):
+            or not _usable(tensors, weight.dtype)):
         return None
     batch, n = grad_states.shape[1], grad_states.shape[2]
     dtype = weight.dtype
     have_saved = saved is not None and saved.shape == grad_states.shape and _usable((saved,), dtype)
-    a = dt / tau
+    if pre_activations is None:
+        if not have_saved:
+            return None
+        pre_activations = saved  # not read: s(x) is all the backward needs
+    elif pre_activations.shape != grad_states.shape or not _usable((pre_activations,), dtype):
+        return None
     grad_weight = weight.new_empty(n, n)
+    grad_tau = weight.new_empty(n)
     grad_inputs = inputs.new_empty(inputs.shape)
-    grad_a_flat = torch.empty(batch * n, dtype=dtype)
     z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
-    if batch > 0:
-        chunk = max(1, min(steps, _BLOCK_MNK // (batch * n * n)))
-        _kernels()["_backward_loop"](
-            _array(weight), _flat(a, n, batch, dtype), _flat(1 - a, n, batch, dtype),
-            _array(inputs), _array(states), _array(pre_activations),
-            _array(saved) if have_saved else _array(pre_activations), have_saved,
-            _array(grad_states), _CODES[activation.name], float(activation.scale),
-            0.0 if threshold is None else float(threshold), threshold is not None, chunk,
-            z.numpy(), grad_weight.numpy(), grad_inputs.numpy(), grad_a_flat.numpy())
-    else:
-        grad_weight.zero_()
-        grad_a_flat.zero_()
-    grad_a = grad_a_flat.view(batch, n).sum(dim=0)
-    grad_tau = -grad_a * dt / tau**2  # (2.21)
+    if batch == 0:
+        return weight.new_zeros(n, n), weight.new_zeros(n), grad_inputs, z
+    chunk = max(1, min(steps, _BLOCK_MNK // (batch * n * n)))
+    if not _run("_backward_loop", _array(weight), _vector(tau, n, dtype), float(dt),
+                _array(inputs), _array(states), _array(pre_activations),
+                _array(saved) if have_saved else _array(pre_activations), have_saved,
+                _array(grad_states), _CODES[activation.name], float(activation.scale),
+                0.0 if threshold is None else float(threshold), threshold is not None, chunk,
+                z.numpy(), grad_weight.numpy(), grad_tau.numpy(), grad_inputs.numpy()):
+        return None
     return grad_weight, grad_tau, grad_inputs, z

@@ -1,0 +1,272 @@
+"""Forward + backward time per step of the leaky-integrator network, measured side by side.
+
+Variants (CPU, one call = forward over T steps, an MSE loss on the output neurons,
+backward):
+
+- plain autograd through a Python loop  (leakyrnn.reference.leaky_integrator_autograd), float64
+- leakyrnn with the torch loops          (LeakyRNN, kernels switched off), float64
+- leakyrnn with the compiled kernels     (LeakyRNN), float64
+- leaky_integrator() with the kernels    (the functional call, without LeakyRNN's bookkeeping)
+- torch.nn.RNN of the same size          (hidden_size = N, input_size = n_input, tanh), float32 and float64
+
+at the figure-8 size (3 in, 30 hidden, 2 out: N = 35, B = 8, T = 640) and the biped size
+(2 in, 10 hidden, 4 out: N = 16, B = 8, T = 500).  The variants take turns within every
+repeat (so load from other processes hits them alike); the table shows the median over
+the repeats, and every variant's time relative to the kernel.
+
+With CUDA, a GPU section: N = 512, B = 256, T = 1000, leakyrnn (torch loops on CUDA) vs
+cuDNN nn.RNN, float32, and a float64 gradcheck of leaky_integrator on CUDA.
+
+    python bench/bench_bptt.py [--threads 1] [--quick] [--repeats R] [--keep-heap] [--no-gpu]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from leakyrnn import LeakyRNN, kernels, leaky_integrator  # noqa: E402
+from leakyrnn.reference import leaky_integrator_autograd  # noqa: E402
+
+SIZES = [  # name, n_input, n_hidden, n_output, batch, steps, dt
+    ("figure 8", 3, 30, 2, 8, 640, 1.0),
+    ("biped", 2, 10, 4, 8, 500, 0.01),
+]
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _mse(outputs, targets):
+    return (outputs - targets).square().mean()
+
+
+def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
+    """name -> a callable doing one forward + backward (gradients zeroed first, untimed)."""
+    generator = torch.Generator().manual_seed(0)
+    n = n_input + n_hidden + n_output
+    inputs = torch.randn(steps, batch, n_input, generator=generator, dtype=torch.float64)
+    targets = torch.rand(steps, batch, n_output, generator=generator, dtype=torch.float64)
+    net = LeakyRNN(n_input, n_hidden, n_output, dt=dt, tau_init=2 * dt if dt < 1 else 1.0,
+                   tau_min=min(0.05, dt), generator=torch.Generator().manual_seed(1),
+                   dtype=torch.float64, device=device)
+    inputs, targets = inputs.to(device), targets.to(device)
+    outputs = net.output_slice
+
+    def leakyrnn_step():
+        net.zero_grad(set_to_none=True)
+        prediction, _ = net(inputs)
+        _mse(prediction, targets).backward()
+
+    def kernel():
+        with_kernels(True, leakyrnn_step)
+
+    def torch_loop():
+        with_kernels(False, leakyrnn_step)
+
+    def functional_kernel():
+        net.zero_grad(set_to_none=True)
+        y0 = net.initial_state(batch)
+        states = leaky_integrator(net.effective_weight(), net.effective_tau(), inputs, y0, dt,
+                                  net.activation)
+        _mse(states[..., outputs], targets).backward()
+
+    def autograd():
+        net.zero_grad(set_to_none=True)
+        y0 = net.initial_state(batch)
+        states = leaky_integrator_autograd(net.effective_weight(), net.effective_tau(), inputs,
+                                           y0, dt, net.activation)
+        _mse(states[..., outputs], targets).backward()
+
+    def rnn_variant(dtype):
+        rnn = torch.nn.RNN(n_input, n, nonlinearity="tanh").to(device=device, dtype=dtype)
+        x, target = inputs.to(dtype), targets.to(dtype)
+
+        def run():
+            rnn.zero_grad(set_to_none=True)
+            out, _ = rnn(x)
+            _mse(out[..., -n_output:], target).backward()
+        return run
+
+    return {
+        "plain autograd (Python loop), f64": autograd,
+        "leakyrnn, torch loop, f64": torch_loop,
+        "leakyrnn, kernel, f64": kernel,
+        "leaky_integrator(), kernel, f64": functional_kernel,
+        "torch.nn.RNN, f32": rnn_variant(torch.float32),
+        "torch.nn.RNN, f64": rnn_variant(torch.float64),
+    }
+
+
+def with_kernels(flag, function):
+    previous = kernels.set_enabled(flag)
+    try:
+        function()
+    finally:
+        kernels.set_enabled(previous)
+
+
+def measure(variants, repeats, synchronize=None, min_time=0.02):
+    """Median seconds per call of every variant; the variants take turns within each repeat.
+
+    A fast variant runs several calls per repeat (until ``min_time``) so the timer and
+    scheduler noise stay small against it.
+    """
+    calls = {}
+    for name, function in variants.items():  # warm-up (compiles the kernels), and sizing
+        function()
+        start = time.perf_counter()
+        function()
+        if synchronize:
+            synchronize()
+        elapsed = time.perf_counter() - start
+        calls[name] = max(1, min(20, int(min_time / max(elapsed, 1e-9))))
+    samples = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, function in variants.items():
+            start = time.perf_counter()
+            for _ in range(calls[name]):
+                function()
+            if synchronize:
+                synchronize()
+            samples[name].append((time.perf_counter() - start) / calls[name])
+    return {name: statistics.median(values) for name, values in samples.items()}
+
+
+def cpu_section(args):
+    reference = "leakyrnn, kernel, f64"
+    results = {}
+    for size in SIZES:
+        label, n_input, n_hidden, n_output, batch, steps, dt = size
+        n = n_input + n_hidden + n_output
+        variants = make_variants(n_input, n_hidden, n_output, batch, steps, dt)
+        if not kernels.supports(torch.zeros(1, 1, dtype=torch.float64), LeakyRNN(1, 1, 1, dt=1).activation):
+            variants.pop(reference)
+            variants.pop("leaky_integrator(), kernel, f64")
+        start = time.perf_counter()
+        times = measure(variants, args.repeats)
+        elapsed = time.perf_counter() - start
+        results[label] = times
+        print(f"\n{label}: N = {n} ({n_input} in, {n_hidden} hidden, {n_output} out), B = {batch}, "
+              f"T = {steps}, dt = {dt:g}   [{args.repeats} repeats, {elapsed:.0f} s]")
+        base = times.get(reference)
+        print(f"  {'variant':38s} {'µs/step':>9s} {'x kernel':>9s}")
+        for name, seconds in times.items():
+            per_step = seconds / steps * 1e6
+            ratio = f"{seconds / base:9.1f}" if base else f"{'-':>9s}"
+            print(f"  {name:38s} {per_step:9.2f} {ratio}")
+        if base:
+            print(f"  speed-up of the kernel: {times['plain autograd (Python loop), f64'] / base:.1f}x "
+                  f"over plain autograd (target >= 20), "
+                  f"{times['torch.nn.RNN, f32'] / base:.1f}x over nn.RNN f32 and "
+                  f"{times['torch.nn.RNN, f64'] / base:.1f}x over nn.RNN f64 (target >= 5)")
+    return results
+
+
+def gpu_section(args, device=None, steps=None):
+    device = torch.device("cuda") if device is None else torch.device(device)
+    cuda = device.type == "cuda"
+    if cuda:
+        print(f"\nGPU: {torch.cuda.get_device_name(device)}, cuDNN {torch.backends.cudnn.version()}")
+    n_input, n_hidden, n_output, batch = 16, 480, 16, 256
+    steps = steps or (200 if args.quick else 1000)
+    n = n_input + n_hidden + n_output
+    generator = torch.Generator().manual_seed(0)
+    inputs = torch.randn(steps, batch, n_input, generator=generator).to(device)
+    targets = torch.rand(steps, batch, n_output, generator=generator).to(device)
+    net = LeakyRNN(n_input, n_hidden, n_output, dt=1.0, device=device, dtype=torch.float32,
+                   generator=torch.Generator().manual_seed(1))
+    rnn = torch.nn.RNN(n_input, n, nonlinearity="tanh").to(device)
+    assert not cuda or not kernels.supports(net.W, net.activation)
+
+    def leaky():
+        net.zero_grad(set_to_none=True)
+        prediction, _ = net(inputs)
+        _mse(prediction, targets).backward()
+
+    def cudnn():
+        rnn.zero_grad(set_to_none=True)
+        out, _ = rnn(inputs)
+        _mse(out[..., -n_output:], targets).backward()
+
+    times = measure({"leakyrnn, torch loop on CUDA, f32": leaky, "cuDNN nn.RNN, f32": cudnn},
+                    max(3, args.repeats // 4), synchronize=torch.cuda.synchronize if cuda else None,
+                    min_time=0)
+    print(f"  N = {n}, B = {batch}, T = {steps}, fwd+bwd")
+    print(f"  {'variant':38s} {'ms/call':>9s} {'µs/step':>9s}")
+    for name, seconds in times.items():
+        print(f"  {name:38s} {seconds * 1e3:9.2f} {seconds / steps * 1e6:9.2f}")
+    ratio = times["leakyrnn, torch loop on CUDA, f32"] / times["cuDNN nn.RNN, f32"]
+    print(f"  leakyrnn / cuDNN = {ratio:.2f}")
+
+    generator = torch.Generator().manual_seed(2)
+    weight = (torch.randn(5, 5, generator=generator, dtype=torch.float64) * 0.5).to(device)
+    tau = (torch.rand(5, generator=generator, dtype=torch.float64) + 0.5).to(device)
+    x = torch.randn(6, 2, 2, generator=generator, dtype=torch.float64).to(device)
+    y0 = torch.randn(2, 5, generator=generator, dtype=torch.float64).to(device)
+    leaves = tuple(t.requires_grad_() for t in (weight, tau, x, y0))
+    ok = torch.autograd.gradcheck(
+        lambda w, t, i, y: leaky_integrator(w, t, i, y, 0.5, net.activation), leaves)
+    print(f"  float64 gradcheck of leaky_integrator on {device.type} (N = 5, B = 2, T = 6): "
+          f"{'passed' if ok else 'FAILED'}")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="repeats per variant (default 31, 5 with --quick)")
+    parser.add_argument("--no-gpu", action="store_true", help="skip the CUDA section")
+    parser.add_argument("--keep-heap", action="store_true",
+                        help="glibc only: keep freed memory in the heap (mallopt M_TRIM_THRESHOLD, "
+                             "M_MMAP_THRESHOLD), so fresh (T, B, N) tensors do not page-fault")
+    args = parser.parse_args(argv)
+    if args.keep_heap:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        ok = libc.mallopt(-1, 1 << 30) and libc.mallopt(-3, 32 << 20)  # M_TRIM_, M_MMAP_THRESHOLD
+        print(f"mallopt: freed memory stays in the heap ({'ok' if ok else 'FAILED'})")
+    if args.repeats is None:
+        args.repeats = 5 if args.quick else 31
+    torch.set_num_threads(args.threads)
+    start = time.perf_counter()
+    print(f"torch {torch.__version__}, {_cpu_name()}, {os.cpu_count()} CPUs, "
+          f"torch threads = {torch.get_num_threads()}")
+    try:
+        import numba
+        print(f"numba {numba.__version__} (kernels single-threaded; each BLAS call of theirs stays "
+              f"below OpenBLAS's threading threshold)")
+    except ImportError:
+        print("numba not installed: no kernel rows")
+    if kernels.available():  # compile (or load from cache) outside the timings
+        t0 = time.perf_counter()
+        kernels.bptt_forward(torch.zeros(2, 2, dtype=torch.float64), torch.ones(2, dtype=torch.float64),
+                             torch.zeros(1, 1, 1, dtype=torch.float64),
+                             torch.zeros(1, 2, dtype=torch.float64), LeakyRNN(1, 0, 1, dt=1).activation)
+        print(f"kernels ready in {time.perf_counter() - t0:.1f} s (compiled or loaded from cache)")
+    cpu_section(args)
+    if torch.cuda.is_available() and not args.no_gpu:
+        gpu_section(args)
+    print(f"\ntotal {time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

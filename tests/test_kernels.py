@@ -1,0 +1,283 @@
+"""The compiled time loops (leakyrnn.kernels) against the torch loops of leakyrnn.functional."""
+
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from leakyrnn import functional, kernels, leaky_integrator
+from leakyrnn.activations import Activation, get_activation
+from leakyrnn.reference import leaky_integrator_autograd
+
+pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba is not installed")
+
+ACTIVATIONS = [("sigmoid", None), ("scaled_sigmoid", 3.0), ("scaled_sigmoid", 0.7),
+               ("linear", 1.0), ("linear", 0.4), ("relu", None)]
+RTOL = 1e-13
+
+
+def _problem(seed, dtype=torch.float64, steps=None, batch=None, n=None, n_input=None,
+             dt=None):
+    generator = torch.Generator().manual_seed(seed)
+
+    def draw(*high):
+        return int(torch.randint(*high, (1,), generator=generator))
+
+    steps = steps or draw(1, 40)
+    batch = batch or draw(1, 6)
+    n = n or draw(2, 12)
+    n_input = draw(0, n) if n_input is None else n_input
+    dt = dt or float(torch.empty(1).uniform_(0.05, 1.0, generator=generator))
+    weight = torch.randn(n, n, generator=generator, dtype=dtype) * 0.8
+    tau = torch.rand(n, generator=generator, dtype=dtype) * 2 + 0.1  # a = dt/τ both sides of 0.5
+    inputs = torch.randn(steps, batch, n_input, generator=generator, dtype=dtype)
+    y0 = torch.randn(batch, n, generator=generator, dtype=dtype)
+    grad_states = torch.randn(steps, batch, n, generator=generator, dtype=dtype)
+    return weight, tau, inputs, y0, dt, grad_states
+
+
+def _assert_close(actual, expected, rtol=RTOL):
+    assert actual.shape == expected.shape and actual.dtype == expected.dtype
+    scale = expected.abs().max().clamp(min=1e-300)
+    error = ((actual - expected).abs().max() / scale).item()
+    assert error <= rtol, f"relative error {error:.2e} > {rtol:.0e}"
+
+
+def _activation(name, scale):
+    return get_activation(name, scale) if name != "sigmoid" and name != "relu" else get_activation(name)
+
+
+def test_supports():
+    weight = torch.zeros(3, 3, dtype=torch.float64)
+    for name, scale in ACTIVATIONS:
+        assert kernels.supports(weight, _activation(name, scale))
+        assert kernels.supports(weight.float(), _activation(name, scale))
+    assert not kernels.supports(weight, get_activation((torch.tanh, lambda x: 1 - torch.tanh(x) ** 2)))
+    assert not kernels.supports(weight.half(), get_activation("sigmoid"))
+    assert not kernels.supports(weight.to(torch.int64), get_activation("sigmoid"))
+    with kernels.disabled():
+        assert not kernels.supports(weight, get_activation("sigmoid"))
+    assert kernels.supports(weight, get_activation("sigmoid"))
+
+
+def test_environment_switch(monkeypatch):
+    weight = torch.zeros(3, 3, dtype=torch.float64)
+    monkeypatch.setenv("LEAKYRNN_DISABLE_KERNEL", "1")
+    assert not kernels.supports(weight, get_activation("sigmoid"))
+    monkeypatch.setenv("LEAKYRNN_DISABLE_KERNEL", "0")
+    assert kernels.supports(weight, get_activation("sigmoid"))
+
+
+@pytest.mark.parametrize("name,scale", ACTIVATIONS)
+@pytest.mark.parametrize("threshold", [None, 0.4])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_loops_match_torch(name, scale, threshold, seed):
+    activation = _activation(name, scale)
+    weight, tau, inputs, y0, dt, grad_states = _problem(seed)
+    a = dt / tau
+    states, pre = kernels.euler_forward(weight, a, inputs, y0, activation)
+    states_ref, pre_ref = functional.euler_forward(weight, a, inputs, y0, activation)
+    _assert_close(states, states_ref)
+    _assert_close(pre, pre_ref)
+    a_sigma_prime = a * activation.derivative(pre_ref)
+    results = kernels.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
+    expected = functional.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
+    for actual, wanted in zip(results, expected):  # z0, deltas, adjoints
+        _assert_close(actual, wanted)
+
+
+def _gradients(weight, tau, inputs, y0, dt, activation, threshold, grad_states, **grad_kwargs):
+    leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
+    states = leaky_integrator(*leaves[:2], leaves[2], leaves[3], dt, activation, threshold)
+    grads = torch.autograd.grad(states, leaves, grad_states, **grad_kwargs)
+    return [states.detach()] + [g.detach() for g in grads]
+
+
+@pytest.mark.parametrize("name,scale", ACTIVATIONS)
+@pytest.mark.parametrize("threshold", [None, 0.4])
+@pytest.mark.parametrize("seed", [3, 4])
+def test_fused_backward_matches_torch(name, scale, threshold, seed):
+    """The whole LeakyIntegratorBPTT (compiled forward, one-pass backward) against the torch loops."""
+    activation = _activation(name, scale)
+    problem = _problem(seed)
+    fused = _gradients(*problem[:5], activation, threshold, problem[5])
+    with kernels.disabled():
+        plain = _gradients(*problem[:5], activation, threshold, problem[5])
+    for actual, wanted in zip(fused, plain):  # states, dW, dτ, dI, dy0
+        _assert_close(actual, wanted)
+
+
+def test_fused_backward_without_saved_sigmoid():
+    activation = get_activation("scaled_sigmoid", 2.0)
+    problem = _problem(5)
+    previous = kernels._state["save_sigmoid"]
+    kernels._state["save_sigmoid"] = False
+    try:
+        fused = _gradients(*problem[:5], activation, 0.5, problem[5])
+    finally:
+        kernels._state["save_sigmoid"] = previous
+    with kernels.disabled():
+        plain = _gradients(*problem[:5], activation, 0.5, problem[5])
+    for actual, wanted in zip(fused, plain):
+        _assert_close(actual, wanted)
+
+
+@pytest.mark.parametrize("name,scale", ACTIVATIONS)
+def test_matches_plain_autograd(name, scale):
+    activation = _activation(name, scale)
+    weight, tau, inputs, y0, dt, grad_states = _problem(6, steps=25, batch=3, n=6, n_input=2)
+    fused = _gradients(weight, tau, inputs, y0, dt, activation, None, grad_states)
+    leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
+    states = leaky_integrator_autograd(*leaves, dt, activation)
+    grads = torch.autograd.grad(states, leaves, grad_states)
+    for actual, wanted in zip(fused, [states.detach(), *grads]):
+        _assert_close(actual, wanted, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name,scale", [("sigmoid", None), ("scaled_sigmoid", 3.0),
+                                        ("linear", 0.5), ("relu", None)])
+def test_gradcheck_with_kernel(name, scale):
+    activation = _activation(name, scale)
+    weight, tau, inputs, y0, dt, _ = _problem(7, steps=6, batch=2, n=4, n_input=2, dt=0.5)
+    weight, tau, inputs, y0 = (t.clone().requires_grad_() for t in (weight, tau, inputs, y0))
+    assert kernels.supports(weight, activation)
+
+    def run(weight, tau, inputs, y0):
+        return leaky_integrator(weight, tau, inputs, y0, dt, activation)
+
+    assert torch.autograd.gradcheck(run, (weight, tau, inputs, y0))
+
+
+def test_custom_activation_falls_back():
+    """A user (σ, σ') pair is not the kernels' business; the torch loops give the right gradient."""
+    activation = get_activation((torch.tanh, lambda x: 1 - torch.tanh(x) ** 2))
+    assert isinstance(activation, Activation) and activation.name is None
+    weight, tau, inputs, y0, dt, grad_states = _problem(8, steps=20, batch=3, n=5, n_input=2)
+    assert not kernels.supports(weight, activation)
+    fused = _gradients(weight, tau, inputs, y0, dt, activation, None, grad_states)
+    leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
+    states = leaky_integrator_autograd(*leaves, dt, activation)
+    grads = torch.autograd.grad(states, leaves, grad_states)
+    for actual, wanted in zip(fused, [states.detach(), *grads]):
+        _assert_close(actual, wanted, rtol=1e-12)
+
+    def run(weight, tau):
+        return leaky_integrator(weight, tau, inputs[:5], y0, dt, activation)
+
+    assert torch.autograd.gradcheck(run, (weight.clone().requires_grad_(),
+                                          tau.clone().requires_grad_()))
+
+
+def test_float32_close_to_torch():
+    activation = get_activation("scaled_sigmoid", 3.0)
+    problem = _problem(9, dtype=torch.float32, steps=30, batch=4, n=9, n_input=3)
+    fused = _gradients(*problem[:5], activation, 0.5, problem[5])
+    with kernels.disabled():
+        plain = _gradients(*problem[:5], activation, 0.5, problem[5])
+    for actual, wanted in zip(fused, plain):
+        _assert_close(actual, wanted, rtol=1e-5)
+
+
+def test_odd_layouts_and_sizes():
+    activation = get_activation("sigmoid")
+    weight, tau, inputs, y0, dt, grad_states = _problem(11, steps=9, batch=3, n=5, n_input=2)
+    weight_t = weight.t().contiguous().t()  # a non-contiguous weight
+    inputs_nc = inputs.transpose(0, 1).contiguous().transpose(0, 1)
+    y0_nc = y0.t().contiguous().t()
+    a = dt / tau
+    for w, i, y in [(weight_t, inputs_nc, y0_nc), (weight, inputs[:, :, :0], y0)]:
+        states, pre = kernels.euler_forward(w, a, i, y, activation)
+        states_ref, pre_ref = functional.euler_forward(w, a, i, y, activation)
+        _assert_close(states, states_ref)
+        _assert_close(pre, pre_ref)
+    # one step, one pattern
+    fused = _gradients(weight, tau, inputs[:1, :1], y0[:1], dt, activation, 0.3, grad_states[:1, :1])
+    with kernels.disabled():
+        plain = _gradients(weight, tau, inputs[:1, :1], y0[:1], dt, activation, 0.3,
+                           grad_states[:1, :1])
+    for actual, wanted in zip(fused, plain):
+        _assert_close(actual, wanted)
+
+
+def test_extreme_pre_activations():
+    """Saturated sigmoids (exp overflow / underflow) and NaN behave as torch.sigmoid does."""
+    activation = get_activation("sigmoid")
+    x = torch.tensor([[-800.0, -745.5, -709.0, -40.0, -1e-300, 0.0, 3.0, 40.0, 709.0, 800.0]],
+                     dtype=torch.float64)
+    weight = torch.eye(10, dtype=torch.float64)
+    y0 = x.clone()
+    inputs = torch.zeros(1, 1, 0, dtype=torch.float64)
+    states, pre = kernels.euler_forward(weight, torch.ones(10, dtype=torch.float64), inputs, y0,
+                                        activation)
+    expected = torch.sigmoid(x)
+    assert torch.allclose(states[1], expected, rtol=1e-15, atol=1e-300)
+    weight = torch.eye(10, dtype=torch.float64)
+    y0 = torch.cat([x, x]).clone()
+    y0[0, 3] = float("nan")
+    a = torch.full((10,), 0.3, dtype=torch.float64)
+    inputs = torch.zeros(1, 2, 0, dtype=torch.float64)
+    states, _ = kernels.euler_forward(weight, a, inputs, y0, activation)
+    states_ref, _ = functional.euler_forward(weight, a, inputs, y0, activation)
+    assert torch.equal(torch.isnan(states), torch.isnan(states_ref))
+    assert torch.isnan(states[1, 0]).any() and not torch.isnan(states[1, 1]).any()
+
+
+def test_import_does_not_compile():
+    code = "import sys, leakyrnn; print('numba' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"
+
+
+def test_without_numba_falls_back():
+    code = """
+import sys
+sys.modules["numba"] = None  # as if numba were not installed
+import torch
+from leakyrnn import kernels, leaky_integrator, get_activation
+from leakyrnn.reference import leaky_integrator_autograd
+act = get_activation("sigmoid")
+g = torch.Generator().manual_seed(0)
+w = (torch.randn(4, 4, generator=g, dtype=torch.float64) * 0.5).requires_grad_()
+tau = (torch.rand(4, generator=g, dtype=torch.float64) + 0.5).requires_grad_()
+x = torch.randn(7, 2, 1, generator=g, dtype=torch.float64)
+y0 = torch.zeros(2, 4, dtype=torch.float64)
+assert not kernels.supports(w, act) and not kernels.available()
+got = torch.autograd.grad(leaky_integrator(w, tau, x, y0, 0.5, act).square().sum(), (w, tau))
+ref = torch.autograd.grad(leaky_integrator_autograd(w, tau, x, y0, 0.5, act).square().sum(), (w, tau))
+assert all(torch.allclose(a, b, rtol=1e-12, atol=0) for a, b in zip(got, ref))
+print("ok")
+"""
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr
+
+
+@pytest.mark.parametrize("activation,threshold", [("sigmoid", None), ("scaled_sigmoid", 1.0)])
+def test_leakyrnn_same_with_and_without_kernel(activation, threshold):
+    from leakyrnn import LeakyRNN
+
+    net = LeakyRNN(2, 5, 3, dt=0.1, activation=activation, tau_init=0.3, grad_threshold=threshold,
+                   dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    inputs = torch.randn(30, 4, 2, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    results = []
+    for flag in (True, False):
+        net.zero_grad(set_to_none=True)
+        with kernels.disabled() if not flag else torch.enable_grad():
+            outputs, final = net(inputs)
+            (outputs.square().mean() + final.sum()).backward()
+        results.append([outputs.detach(), final.detach(), net.W.grad.clone(), net.tau.grad.clone()])
+    for actual, wanted in zip(*results):
+        _assert_close(actual, wanted)
+
+
+def test_backward_after_switching_kernels_off():
+    """A kernel forward (which keeps s(x), not x) and a generic backward still agree."""
+    activation = get_activation("scaled_sigmoid", 2.0)
+    weight, tau, inputs, y0, dt, grad_states = _problem(12)
+    leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
+    states = leaky_integrator(*leaves, dt, activation, 0.5)
+    with kernels.disabled():
+        grads = torch.autograd.grad(states, leaves, grad_states)
+    expected = _gradients(weight, tau, inputs, y0, dt, activation, 0.5, grad_states)
+    for actual, wanted in zip([states.detach(), *grads], expected):
+        _assert_close(actual, wanted)
