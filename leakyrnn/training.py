@@ -245,7 +245,6 @@ def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: b
         loss = loss.item()
         if best["initial_error"] is None:
             best["initial_error"] = loss
-        writer.add_scalar("loss/train_step", loss, epoch)
         if not (math.isfinite(loss) and loss <= config.divergence_factor * best["initial_error"]):
             diverged = True
             break
@@ -263,6 +262,7 @@ def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: b
                 diverged = True
                 break
             curves.append(done, train_error, test_error)
+            writer.add_scalar("loss/train_step", loss, done)  # the optimised cost, before the step
             for name, (_, errors) in scores.items():
                 writer.add_scalar(f"error/{name}", errors.mean().item(), done)
             writer.add_scalar("tau/min", network.tau[network.n_input:].min().item(), done)
