@@ -15,7 +15,6 @@ makes a grid.  --resume continues the run (or grid) in --logdir.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from dataclasses import fields, replace
 from pathlib import Path
@@ -24,6 +23,7 @@ import torch
 
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import CheckpointError
+from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
 from leakyrnn.distributed import Sweep
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
 from biped.task import biped_task
@@ -48,51 +48,12 @@ TASK_DEFAULTS = {"figure8": {},
                            "grad_threshold": 10.0, "plot_every": 5000}}
 
 
-def number(kind, low=0.0, low_inclusive=False, high=math.inf, none_words=()):
-    """An argparse type: a finite ``kind`` in the interval, or None for one of ``none_words``."""
-    interval = f"{'[' if low_inclusive else '('}{low:g}, {high:g})"
-
-    def parse(text: str):
-        if text.lower() in none_words:
-            return None
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
-        inside = (value >= low if low_inclusive else value > low) and value < high
-        if not (math.isfinite(value) and inside):
-            allowed = f"a finite number in {interval}" + (f" or {'/'.join(none_words)}" if none_words else "")
-            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}")
-        return value
-
-    parse.__name__ = kind.__name__
-    return parse
-
-
-def choice(names):
-    def parse(text: str):
-        if text not in names:
-            raise argparse.ArgumentTypeError(f"invalid choice {text!r} (choose from {', '.join(names)})")
-        return text
-    return parse
-
-
 def dropout(text: str):
     try:
         parse_dropout(text)
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
     return text
-
-
-def listing(parse):
-    """A LIST flag: comma-separated values, each parsed by ``parse``."""
-    def parse_list(text: str):
-        items = text.split(",")
-        if any(not item.strip() for item in items):
-            raise argparse.ArgumentTypeError(f"malformed list {text!r}: empty item")
-        return [parse(item.strip()) for item in items]
-    return parse_list
 
 
 positive_float = number(float)
@@ -121,13 +82,6 @@ HELP = {
     "tau_min": "floor of the time constants (3.9)",
     "grad_threshold": "error-gradient normalisation (4.9) inside the backward; 'none' = off",
 }
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Bad flags get one line on stderr and exit status 2, never a usage dump or a traceback."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -196,15 +150,6 @@ def run_name(config: TrainConfig) -> str:
             shown = f"{value:g}" if isinstance(value, float) else str(value).replace(":", "")
             parts.append(field.name.replace("_", "-") + shown)
     return "_".join(parts + [f"seed{config.seed}"])
-
-
-def fresh_directory(path: Path) -> Path:
-    """``path``, or ``path-2``, ``path-3`` … if it already holds a run (never overwrite one)."""
-    candidate, n = path, 1
-    while candidate.exists() and any(candidate.iterdir()):
-        n += 1
-        candidate = path.with_name(f"{path.name}-{n}")
-    return candidate
 
 
 def report(summary: dict, logdir: Path) -> None:

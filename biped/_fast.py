@@ -4,6 +4,9 @@ It computes exactly what ``cpg.walker_derivative`` / ``cpg.walker_step`` compute
 which is the readable version and carries the equation-by-equation docstrings); a test holds the two
 to the same trajectory. The state of one walker is a flat vector of 52 numbers, [q (14), q̇ (14),
 u (12), v (12)]. Parameters come in as built by ``pack`` from the same dataclasses the torch path uses.
+
+``run_tracking`` is the same loop for the PD-driven walker of ``closed_loop`` (SPEC §6): state
+[q (14), q̇ (14)], torques from the PD law on an interpolated reference instead of the neurons.
 """
 import math
 from collections import namedtuple
@@ -36,10 +39,16 @@ BodyConstants = namedtuple("BodyConstants", "M m1 m2 l1 l2 b1 b2 bk kk kg bg g a
 FastParams = namedtuple("FastParams", "body inverse_mass weights tau tau_prime beta feedback_gains torque_gains")
 
 
-def pack(body: bd.BodyParams, cpg: CPGParams) -> FastParams:
-    """The parameters as numba arguments, from the same dataclasses the torch path reads."""
+def pack_body(body: bd.BodyParams):
+    """(BodyConstants, M⁻¹ diagonal (14,)): the body's parameters as numba arguments."""
     constants = BodyConstants(*(float(getattr(body, name)) for name in BodyConstants._fields))
     inverse_mass = 1.0 / bd.mass_diagonal(body, torch.zeros((), dtype=torch.float64)).numpy()
+    return constants, inverse_mass
+
+
+def pack(body: bd.BodyParams, cpg: CPGParams) -> FastParams:
+    """The parameters as numba arguments, from the same dataclasses the torch path reads."""
+    constants, inverse_mass = pack_body(body)
     return FastParams(constants, inverse_mass, cpg.weights(), np.array(cpg.tau), np.array(cpg.tau_prime),
                       float(cpg.beta), tuple(map(float, cpg.feedback_gains)), tuple(map(float, cpg.torque_gains)))
 
@@ -262,6 +271,42 @@ def _walker_step(s, anchors, u0, params, dt, use_rk4, out, stages, work):
 
 
 @njit(cache=True)
+def _record(body, s, anchor, trig, row, b, rec_hip, rec_angles, rec_contact):
+    """Walker b's hip, θ1..θ4 and contact into row ``row`` of the recordings (flat state s starts [q, q̇])."""
+    q, qd = s[:14], s[14:28]
+    _segment_trig(q, trig)
+    rec_hip[row, b, 0], rec_hip[row, b, 1] = s[HIP_X], s[HIP_Y]
+    for k in range(4):
+        rec_angles[row, b, k] = s[ANGLE_COLUMNS[k]]
+    for leg in range(2):
+        rec_contact[row, b, leg] = _ground_force(body, q, qd, trig, anchor, leg)[1] > 0
+
+
+@njit(cache=True)
+def _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift):
+    """Take the step s → new of walker b, or freeze it (``active`` False) if new is not finite;
+    then update its anchors, max |c| and min hip height, and freeze it if the hip is below fall_height."""
+    for i in range(new.shape[0]):
+        if not math.isfinite(new[i]):
+            active[b] = False
+            return
+    s[:] = new
+    q, qd = s[:14], s[14:28]
+    _segment_trig(q, trig)
+    # Anchors follow a foot above ground and stay frozen below (body.update_anchors).
+    for leg in range(2):
+        x, y, _, _ = _foot(body, q, qd, trig, leg)
+        if y >= 0:
+            anchor[2 * leg], anchor[2 * leg + 1] = x, y
+    _joint_constraints(body, q, trig, c)
+    for i in range(8):
+        max_drift[b] = max(max_drift[b], abs(c[i]))
+    min_hip[b] = min(min_hip[b], s[HIP_Y])
+    if s[HIP_Y] < fall_height:
+        active[b] = False
+
+
+@njit(cache=True)
 def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, record_every, half_step,
                 fall_height, active, min_hip, max_drift, half_x, rec_hip, rec_angles, rec_contact):
     """Advance B walkers from global step ``first_step`` by ``n_steps`` (simulate.simulate_walkers).
@@ -280,37 +325,101 @@ def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, r
     trig = np.empty((2, 4))
     for b in range(states.shape[0]):
         s, anchor = states[b], anchors[b]
-        q, qd = s[:14], s[14:U_START]
         for n in range(first_step, first_step + n_steps):
             if n % record_every == 0:
-                _segment_trig(q, trig)
-                row = n // record_every
-                rec_hip[row, b, 0], rec_hip[row, b, 1] = s[HIP_X], s[HIP_Y]
-                for k in range(4):
-                    rec_angles[row, b, k] = s[ANGLE_COLUMNS[k]]
-                for leg in range(2):
-                    rec_contact[row, b, leg] = _ground_force(body, q, qd, trig, anchor, leg)[1] > 0
+                _record(body, s, anchor, trig, n // record_every, b, rec_hip, rec_angles, rec_contact)
             if n == half_step:
                 half_x[b] = s[HIP_X]
             if not active[b]:
                 continue
             _walker_step(s, anchor, u0[b], params, dt, use_rk4, new, stages, work)
-            finite = True
-            for i in range(N_STATE):
-                finite = finite and math.isfinite(new[i])
-            if not finite:
-                active[b] = False
+            _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift)
+
+
+# The PD-tracking walker of closed_loop (SPEC §6): its flat state is [q (14), q̇ (14)], no neurons.
+N_BODY_STATE = 2 * bd.N_COORDS
+# Scratch of _tracking_derivative: sin/cos (2×4), torques (6), PD terms (4), body's.
+_T_TRIG, _T_TORQUES, _T_PD, _T_BODY, TRACKING_WORK_SIZE = 0, 8, 14, 18, 18 + BODY_WORK_SIZE
+
+
+@njit(cache=True)
+def _tracking_derivative(s, anchors, reference, half_steps, steps_per_sample, gains, torque_matrix, body,
+                         inverse_mass, dt, ds, work):
+    """ds/dt of one PD-tracking walker at time half_steps · dt/2 into ``ds`` (closed_loop.tracking_torques).
+
+    The reference (T_ref, 4) is sampled every ``steps_per_sample`` body steps and linearly interpolated,
+    θ̇_ref its slope on the interval (right-continuous at the samples); PD_i = Kp(θ_ref,i - θ_i) +
+    Kd(θ̇_ref,i - θ̇_i), Tr = torque_matrix @ PD. The index arithmetic is in integers, as in the torch path.
+    """
+    kp, kd = gains
+    q, qd = s[:14], s[14:N_BODY_STATE]
+    trig = work[_T_TRIG:_T_TORQUES].reshape((2, 4))
+    torques, pd = work[_T_TORQUES:_T_PD], work[_T_PD:_T_BODY]
+    per_sample = 2 * steps_per_sample
+    k = min(half_steps // per_sample, reference.shape[0] - 2)
+    w = (half_steps - k * per_sample) / per_sample
+    for i in range(4):
+        column = ANGLE_COLUMNS[i]
+        difference = reference[k + 1, i] - reference[k, i]
+        pd[i] = (kp * (reference[k, i] + w * difference - q[column])
+                 + kd * (difference / (steps_per_sample * dt) - qd[column]))
+    for j in range(6):
+        torques[j] = 0.0
+        for i in range(4):
+            torques[j] += torque_matrix[j, i] * pd[i]
+    _segment_trig(q, trig)
+    fg_right, fg_left = _ground_force(body, q, qd, trig, anchors, 0), _ground_force(body, q, qd, trig, anchors, 1)
+    ground = (fg_right[0], fg_right[1], fg_left[0], fg_left[1])
+    body_accelerations(body, inverse_mass, q, qd, trig, ground, torques, ds[14:N_BODY_STATE], work[_T_BODY:])
+    ds[:14] = qd
+
+
+@njit(cache=True)
+def _tracking_step(s, anchors, reference, n, steps_per_sample, gains, torque_matrix, body, inverse_mass, dt,
+                   use_rk4, out, stages, work):
+    """Step n of one PD-tracking walker into ``out`` (integrators.rk4_step / euler_step, through
+    body.step with a controller); stages at half steps 2n, 2n+1, 2n+1, 2n+2. ``stages``: (5, N_BODY_STATE)."""
+    k1, k2, k3, k4, trial = stages[0], stages[1], stages[2], stages[3], stages[4]
+    args = (steps_per_sample, gains, torque_matrix, body, inverse_mass, dt)
+    _tracking_derivative(s, anchors, reference, 2 * n, *args, k1, work)
+    if not use_rk4:
+        for i in range(N_BODY_STATE):
+            out[i] = s[i] + dt * k1[i]
+        return
+    for i in range(N_BODY_STATE):
+        trial[i] = s[i] + dt / 2 * k1[i]
+    _tracking_derivative(trial, anchors, reference, 2 * n + 1, *args, k2, work)
+    for i in range(N_BODY_STATE):
+        trial[i] = s[i] + dt / 2 * k2[i]
+    _tracking_derivative(trial, anchors, reference, 2 * n + 1, *args, k3, work)
+    for i in range(N_BODY_STATE):
+        trial[i] = s[i] + dt * k3[i]
+    _tracking_derivative(trial, anchors, reference, 2 * n + 2, *args, k4, work)
+    for i in range(N_BODY_STATE):
+        out[i] = s[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def run_tracking(states, anchors, references, steps_per_sample, gains, torque_matrix, body, inverse_mass, dt,
+                 use_rk4, first_step, n_steps, record_every, half_step, fall_height, active, min_hip, max_drift,
+                 half_x, rec_hip, rec_angles, rec_contact):
+    """Advance B PD-tracking walkers (closed_loop.track_reference) from global step ``first_step`` by
+    ``n_steps``; ``states`` (B, N_BODY_STATE), ``anchors`` (B, 4) in place, ``references`` (B, T_ref, 4).
+    Recording and freezing exactly as ``run_walkers``."""
+    work = np.zeros(TRACKING_WORK_SIZE)
+    stages = np.empty((5, N_BODY_STATE))
+    new = np.empty(N_BODY_STATE)
+    c = np.empty(8)
+    trig = np.empty((2, 4))
+    for b in range(states.shape[0]):
+        s, anchor, reference = states[b], anchors[b], references[b]
+        for n in range(first_step, first_step + n_steps):
+            if n % record_every == 0:
+                _record(body, s, anchor, trig, n // record_every, b, rec_hip, rec_angles, rec_contact)
+            if n == half_step:
+                half_x[b] = s[HIP_X]
+            if not active[b]:
                 continue
-            s[:] = new
-            _segment_trig(q, trig)
-            # Anchors follow a foot above ground and stay frozen below (body.update_anchors).
-            for leg in range(2):
-                x, y, _, _ = _foot(body, q, qd, trig, leg)
-                if y >= 0:
-                    anchor[2 * leg], anchor[2 * leg + 1] = x, y
-            _joint_constraints(body, q, trig, c)
-            for i in range(8):
-                max_drift[b] = max(max_drift[b], abs(c[i]))
-            min_hip[b] = min(min_hip[b], s[HIP_Y])
-            if s[HIP_Y] < fall_height:
-                active[b] = False
+            _tracking_step(s, anchor, reference, n, steps_per_sample, gains, torque_matrix, body, inverse_mass,
+                           dt, use_rk4, new, stages, work)
+            _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift)

@@ -7,6 +7,8 @@ finite is frozen where it was and flagged; the rest of the batch carries on.
 
 Two backends compute the same trajectory: "numba" (``_fast``, the default on CPU) and "torch"
 (``cpg.walker_step``, the reference; used for CUDA tensors or when numba is missing).
+The loop pieces (``run_torch``, ``numba_books``, ``run_in_chunks``, ``walk_result``) serve any
+controller; ``closed_loop`` drives PD-controlled walkers through them.
 """
 import math
 from dataclasses import dataclass
@@ -57,7 +59,8 @@ class WalkResult:
     integrator: str
 
 
-def _check_u0(u0) -> torch.Tensor:
+def check_u0(u0) -> torch.Tensor:
+    """``u0`` as a non-empty 1-D tensor of finite values (one per walker), else ValueError."""
     u0 = torch.as_tensor(u0, dtype=torch.float64) if not torch.is_tensor(u0) else u0
     if u0.dim() != 1 or u0.numel() == 0:
         raise ValueError(f"u0 must be a non-empty 1-D sequence (one value per walker), got shape {tuple(u0.shape)}")
@@ -66,7 +69,18 @@ def _check_u0(u0) -> torch.Tensor:
     return u0
 
 
-def _steps(seconds: float, dt: float, record_hz: float):
+def resolve_backend(backend: str, device: torch.device) -> str:
+    """"numba" or "torch" for a requested backend; "auto" is numba on the CPU when numba is installed."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
+    if backend == "auto":
+        return "numba" if _fast is not None and device.type == "cpu" else "torch"
+    if backend == "numba" and (_fast is None or device.type != "cpu"):
+        raise ValueError("backend 'numba' needs the numba package and the walkers on the CPU")
+    return backend
+
+
+def count_steps(seconds: float, dt: float, record_hz: float):
     """(number of steps, steps between recorded samples), validated; seconds round to whole steps."""
     seconds, record_hz = float(seconds), float(record_hz)
     if not (seconds > 0 and math.isfinite(seconds)):
@@ -91,77 +105,111 @@ def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 
     ``progress(steps_done, steps_total)`` is called after every chunk of steps, e.g.
     ``bar = tqdm(total=round(seconds / dt)); progress=lambda done, total: bar.update(done - bar.n)``.
     """
-    u0 = _check_u0(u0)
+    u0 = check_u0(u0)
     dt = check_dt(dt)
     check_integrator(integrator)
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
-    n_steps, record_every = _steps(seconds, dt, record_hz)
-    if backend == "auto":
-        backend = "numba" if _fast is not None and u0.device.type == "cpu" else "torch"
-    if backend == "numba" and (_fast is None or u0.device.type != "cpu"):
-        raise ValueError("backend 'numba' needs the numba package and u0 on the CPU")
-    run = _run_numba if backend == "numba" else _run_torch
+    backend = resolve_backend(backend, u0.device)
+    n_steps, record_every = count_steps(seconds, dt, record_hz)
     dtype = u0.dtype if u0.dtype.is_floating_point else torch.float64
     start = cp.initial_state(body, u0.numel(), dtype=dtype, device=u0.device)
-    outputs = run(start, u0.to(dtype), body, cpg, dt, integrator, n_steps, record_every, fall_height, progress)
-    final_state, recorded, half_x, active, min_hip, drift = outputs
-    hip, angles, contact = recorded
-    final_x, start_x, half_x = final_state.body.q[:, bd.HIP_X].cpu(), start.body.q[:, bd.HIP_X].cpu(), half_x.cpu()
-    return WalkResult(
+    tonic = u0.to(dtype)
+    if backend == "numba":
+        outputs = _run_numba(start, tonic, body, cpg, dt, integrator, n_steps, record_every, fall_height, progress)
+    else:
+        def advance(n, state):
+            return cp.walker_step(body, cpg, state, tonic, dt, integrator)
+        outputs = run_torch(start, advance, body, n_steps, record_every, fall_height, progress)
+    return walk_result(WalkResult, u0, start, outputs, n_steps, record_every, dt, record_hz, integrator)
+
+
+def walk_result(result_type, u0, start, outputs, n_steps, record_every, dt, record_hz, integrator, **extra):
+    """A ``result_type`` (WalkResult or a subclass, given its ``extra`` fields) from what a run returned:
+    speed over the second half, distance from the start, fell = not active at the end (SPEC §6)."""
+    final_state, (hip, angles, contact), half_x, active, min_hip, drift = outputs
+    final_x = body_of(final_state).q[:, bd.HIP_X].cpu()
+    start_x, half_x = body_of(start).q[:, bd.HIP_X].cpu(), half_x.cpu()
+    return result_type(
         u0=u0, time=torch.arange(hip.shape[0], dtype=torch.float64) * (record_every * dt),
         hip=hip, angles=angles, contact=contact,
         speed=(final_x - half_x) / ((n_steps - n_steps // 2) * dt), distance=final_x - start_x,
         fell=~active.cpu(), min_hip_height=min_hip.cpu(), max_constraint_drift=drift.cpu(),
-        final_state=final_state, record_hz=float(record_hz), dt=dt, integrator=integrator)
+        final_state=final_state, record_hz=float(record_hz), dt=dt, integrator=integrator, **extra)
 
 
 def _run_numba(start, u0, body, cpg, dt, integrator, n_steps, record_every, fall_height, progress):
-    """Drive ``_fast.run_walkers`` chunk by chunk; returns what ``_run_torch`` returns."""
-    batch, n_records = u0.numel(), -(-n_steps // record_every)
+    """Drive ``_fast.run_walkers`` chunk by chunk; returns what ``run_torch`` returns."""
     states = torch.cat([start.body.q, start.body.qd, start.u, start.v], dim=1).double().numpy().copy()
     anchors = start.body.anchors.double().numpy().copy()
-    active, min_hip = np.ones(batch, dtype=np.bool_), states[:, bd.HIP_Y].copy()
-    drift, half_x = np.zeros(batch), np.zeros(batch)
-    hip, angles = np.zeros((n_records, batch, 2)), np.zeros((n_records, batch, 4))
-    contact = np.zeros((n_records, batch, 2), dtype=np.bool_)
+    books = numba_books(states, n_steps, record_every)
     params = _fast.pack(body, cpg)
     u0_array = u0.double().numpy().copy()
-    for first in range(0, n_steps, CHUNK_STEPS):
-        chunk = min(CHUNK_STEPS, n_steps - first)
+
+    def run_chunk(first, chunk):
         _fast.run_walkers(states, anchors, u0_array, params, dt, integrator == "rk4", first, chunk, record_every,
-                          n_steps // 2, fall_height, active, min_hip, drift, half_x, hip, angles, contact)
-        if progress is not None:
-            progress(first + chunk, n_steps)
+                          n_steps // 2, fall_height, *books)
+
+    run_in_chunks(n_steps, progress, run_chunk)
     s = torch.from_numpy(states)
     n = bd.N_COORDS
     final = cp.WalkerState(bd.BodyState(s[:, :n], s[:, n:2 * n], torch.from_numpy(anchors)),
                            s[:, 2 * n:2 * n + cp.N_NEURONS], s[:, 2 * n + cp.N_NEURONS:])
-    recorded = (torch.from_numpy(hip), torch.from_numpy(angles), torch.from_numpy(contact))
-    return (final, recorded, torch.from_numpy(half_x), torch.from_numpy(active), torch.from_numpy(min_hip),
-            torch.from_numpy(drift))
+    return numba_outputs(final, books)
 
 
-def _run_torch(start, u0, body, cpg, dt, integrator, n_steps, record_every, fall_height, progress):
-    """The reference loop over ``cpg.walker_step``, same recording and freezing rules as ``_fast.run_walkers``."""
+def numba_books(states: np.ndarray, n_steps: int, record_every: int) -> tuple:
+    """What a ``_fast`` loop fills in place, for B walkers whose flat states (B, ·) start with q:
+    (active, min_hip, max_drift, half_x) (B,) and the recordings hip (T, B, 2), angles (T, B, 4),
+    contact (T, B, 2), T = ceil(n_steps / record_every)."""
+    batch, n_records = states.shape[0], -(-n_steps // record_every)
+    return (np.ones(batch, dtype=np.bool_), states[:, bd.HIP_Y].copy(), np.zeros(batch), np.zeros(batch),
+            np.zeros((n_records, batch, 2)), np.zeros((n_records, batch, 4)),
+            np.zeros((n_records, batch, 2), dtype=np.bool_))
+
+
+def numba_outputs(final_state, books: tuple) -> tuple:
+    """``numba_books`` after a run, as the tuple ``run_torch`` returns."""
+    active, min_hip, drift, half_x, hip, angles, contact = (torch.from_numpy(book) for book in books)
+    return final_state, (hip, angles, contact), half_x, active, min_hip, drift
+
+
+def run_in_chunks(n_steps: int, progress: Optional[Callable[[int, int], None]], run_chunk) -> None:
+    """``run_chunk(first_step, n)`` over CHUNK_STEPS steps at a time, reporting ``progress`` after each."""
+    for first in range(0, n_steps, CHUNK_STEPS):
+        chunk = min(CHUNK_STEPS, n_steps - first)
+        run_chunk(first, chunk)
+        if progress is not None:
+            progress(first + chunk, n_steps)
+
+
+def body_of(state) -> bd.BodyState:
+    """The body inside a walker's state: ``state.body`` of a ``cpg.WalkerState``, a BodyState itself."""
+    return state if isinstance(state, bd.BodyState) else state.body
+
+
+def run_torch(start, advance, body, n_steps, record_every, fall_height, progress):
+    """The reference loop, same recording and freezing rules as ``_fast.run_walkers``.
+
+    ``start`` is a ``cpg.WalkerState`` or a ``body.BodyState`` (a walker with no controller state);
+    ``advance(n, state)`` returns the state after global step n (e.g. ``cpg.walker_step``).
+    Returns (final state, (hip, angles, contact), half_x, active, min_hip, drift).
+    """
     state = start
-    q = state.body.q
-    active = torch.ones(u0.numel(), dtype=torch.bool, device=q.device)
-    min_hip, drift, half_x = q[:, bd.HIP_Y].clone(), torch.zeros_like(u0), torch.zeros_like(u0)
+    q = body_of(state).q
+    active = torch.ones(q.shape[0], dtype=torch.bool, device=q.device)
+    min_hip, drift, half_x = q[:, bd.HIP_Y].clone(), torch.zeros_like(q[:, 0]), torch.zeros_like(q[:, 0])
     hip, angles, contact = [], [], []
     for n in range(n_steps):
-        q, qd, anchors = state.body
+        q, qd, anchors = body_of(state)
         if n % record_every == 0:
             hip.append(q[:, [bd.HIP_X, bd.HIP_Y]])
             angles.append(q[:, list(bd.ANGLES)])
             contact.append(bd.contact_flags(bd.ground_forces(body, q, qd, anchors)).bool())
         if n == n_steps // 2:
             half_x = q[:, bd.HIP_X].clone()
-        new = cp.walker_step(body, cpg, state, u0, dt, integrator)
-        flat_new = torch.cat([new.body.q, new.body.qd, new.body.anchors, new.u, new.v], dim=1)
-        moving = active & torch.isfinite(flat_new).all(dim=1)
+        new = advance(n, state)
+        moving = active & torch.isfinite(torch.cat(_leaves(new), dim=1)).all(dim=1)
         state = _select(moving, new, state)
-        new_q = state.body.q
+        new_q = body_of(state).q
         drift = torch.where(moving, torch.maximum(drift, bd.joint_constraints(body, new_q).abs().amax(dim=1)), drift)
         min_hip = torch.where(moving, torch.minimum(min_hip, new_q[:, bd.HIP_Y]), min_hip)
         active = moving & (new_q[:, bd.HIP_Y] >= fall_height)
@@ -171,9 +219,13 @@ def _run_torch(start, u0, body, cpg, dt, integrator, n_steps, record_every, fall
     return state, recorded, half_x, active, min_hip, drift
 
 
-def _select(mask: torch.Tensor, new: cp.WalkerState, old: cp.WalkerState) -> cp.WalkerState:
-    """Per walker: ``new`` where mask is True, ``old`` elsewhere."""
-    def pick(a, b):
-        return torch.where(mask.unsqueeze(-1), a, b)
-    return cp.WalkerState(bd.BodyState(*(pick(a, b) for a, b in zip(new.body, old.body))),
-                          pick(new.u, old.u), pick(new.v, old.v))
+def _leaves(state) -> list:
+    """Every (B, ·) tensor of a (nested) named tuple of states."""
+    return [leaf for part in state for leaf in (_leaves(part) if isinstance(part, tuple) else [part])]
+
+
+def _select(mask: torch.Tensor, new, old):
+    """Per walker: ``new`` where mask is True, ``old`` elsewhere (nested named tuples of (B, ·) tensors)."""
+    if torch.is_tensor(new):
+        return torch.where(mask.unsqueeze(-1), new, old)
+    return type(new)(*(_select(mask, a, b) for a, b in zip(new, old)))

@@ -1,0 +1,64 @@
+"""What the command-line scripts share (train.py, walk.py): argparse value types that reject bad
+input in one line, a parser that exits with status 2 on it, and never overwriting a result folder."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+
+def number(kind, low=0.0, low_inclusive=False, high=math.inf, none_words=()):
+    """An argparse type: a finite ``kind`` in the interval, or None for one of ``none_words``."""
+    interval = f"{'[' if low_inclusive else '('}{low:g}, {high:g})"
+
+    def parse(text: str):
+        if text.lower() in none_words:
+            return None
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
+        inside = (value >= low if low_inclusive else value > low) and value < high
+        if not (math.isfinite(value) and inside):
+            allowed = f"a finite number in {interval}" + (f" or {'/'.join(none_words)}" if none_words else "")
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
+def choice(names):
+    """An argparse type: one of ``names``."""
+    def parse(text: str):
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"invalid choice {text!r} (choose from {', '.join(names)})")
+        return text
+    return parse
+
+
+def listing(parse):
+    """A LIST flag: comma-separated values, each parsed by ``parse``."""
+    def parse_list(text: str):
+        items = text.split(",")
+        if any(not item.strip() for item in items):
+            raise argparse.ArgumentTypeError(f"malformed list {text!r}: empty item")
+        return [parse(item.strip()) for item in items]
+    return parse_list
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Bad flags get one line on stderr and exit status 2, never a usage dump or a traceback."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def fresh_directory(path: Path) -> Path:
+    """``path``, or ``path-2``, ``path-3`` … if it already holds a run (never overwrite one)."""
+    candidate, n = path, 1
+    while candidate.exists() and any(candidate.iterdir()):
+        n += 1
+        candidate = path.with_name(f"{path.name}-{n}")
+    return candidate

@@ -1,0 +1,128 @@
+"""Walk the biped with a trained network (SPEC §6, thesis §4.5) or with Taga's rhythm generator.
+
+    python walk.py                                  # the bundled network at u0 = 5.0 for 10 s
+    python walk.py --u0 4,5,6 --seconds 20 --gif    # three walkers in one batch, and an animation
+    python walk.py --controller cpg --u0 5.5        # the CPG that the network learned from
+    python walk.py --checkpoint runs/biped/RUN/checkpoint.pt --pd-law literal   # (4.10) as printed: falls
+
+The rnn controller computes the network's angles at 100 Hz and makes the body follow them through
+PD controllers at 10 kHz (``biped.closed_loop``); the CPG is simulated at the same u0 too, to compare.
+Writes into --out: summary.json (per u0: speed over the second half, distance, fell, min_hip_height,
+max_constraint_drift; rnn: tracking_error, RMS of the angles against the CPG's, and
+reference_tracking_error, against the network's own), postures.png (stick figures every 0.05 s over
+the first 5 s, like Figures 4.6/4.7), angles.png (θ1..θ4 over time) and with --gif walk.gif.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from biped import closed_loop, figures
+from biped.integrators import INTEGRATORS
+from biped.simulate import simulate_walkers
+from leakyrnn.checkpoint import CheckpointError
+from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
+
+CONTROLLERS = ("rnn", "cpg")
+BUNDLED_NETWORK = Path(__file__).resolve().parent / "biped" / "networks" / "walker.pt"
+RECORD_HZ = 100.0
+METRICS = ("speed", "distance", "fell", "min_hip_height", "max_constraint_drift")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = OneLineParser(prog="walk.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--controller", type=choice(CONTROLLERS), default="rnn",
+                        help="rnn: a trained network through PD control (default); cpg: Taga's rhythm generator")
+    parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK,
+                        help="a biped training checkpoint (default: the bundled biped/networks/walker.pt)")
+    parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[5.0], metavar="LIST",
+                        help="tonic input(s), comma-separated; several walk as one batch (default 5.0)")
+    parser.add_argument("--seconds", type=number(float), default=10.0, help="how long to walk (default 10)")
+    parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment",
+                        help="segment: each segment its own PD torque (SPEC §6, default); "
+                             "literal: (4.10) as printed, unstable")
+    parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default walks/<controller>_u0<values>; never overwritten)")
+    parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser.parse_args(argv)
+
+
+def progress_bar(description: str, enabled: bool):
+    """(progress callback for the simulate functions, the tqdm bar to close)."""
+    bar = tqdm(desc=description, unit="step", unit_scale=True, disable=not enabled)
+
+    def update(done, total):
+        bar.total = total
+        bar.update(done - bar.n)
+    return update, bar
+
+
+def simulate(args, network):
+    """(the walk, the CPG's walk at the same u0 or None for the cpg controller)."""
+    options = dict(integrator=args.integrator, record_hz=RECORD_HZ)
+    update, bar = progress_bar("CPG", not args.no_progress)
+    cpg = simulate_walkers(args.u0, args.seconds, progress=update, **options)
+    bar.close()
+    if network is None:
+        return cpg, None
+    update, bar = progress_bar("network + PD", not args.no_progress)
+    walk = closed_loop.drive_with_network(network, args.u0, args.seconds, pd_law=args.pd_law, progress=update,
+                                          **options)
+    bar.close()
+    return walk, cpg
+
+
+def summarise(args, walk, cpg) -> dict:
+    """summary.json: the run's settings and each walker's metrics (at the top level for one u0)."""
+    walkers = []
+    for b, u0 in enumerate(args.u0):
+        entry = {"u0": u0, **{name: getattr(walk, name)[b].item() for name in METRICS}}
+        if cpg is not None:
+            entry["tracking_error"] = (walk.angles[:, b] - cpg.angles[:, b]).pow(2).mean().sqrt().item()
+            entry["reference_tracking_error"] = walk.tracking_error[b].item()
+        walkers.append(entry)
+    settings = {"controller": args.controller, "seconds": args.seconds, "integrator": args.integrator}
+    if cpg is not None:
+        settings.update(checkpoint=str(args.checkpoint), pd_law=args.pd_law)
+    return {**settings, **walkers[0]} if len(walkers) == 1 else {**settings, "walkers": walkers}
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        if args.gif and not figures.animation.writers.is_available("pillow"):
+            raise RuntimeError("--gif needs the pillow package (pip install pillow)")
+        network = closed_loop.load_network(args.checkpoint) if args.controller == "rnn" else None
+        out = fresh_directory(args.out or Path("walks") / f"{args.controller}_u0{','.join(f'{u:g}' for u in args.u0)}")
+        out.mkdir(parents=True, exist_ok=True)
+    except (CheckpointError, RuntimeError, OSError) as error:
+        print(f"walk.py: error: {error}", file=sys.stderr)
+        return 2
+    walk, cpg = simulate(args, network)
+    (out / "summary.json").write_text(json.dumps(summarise(args, walk, cpg), indent=2) + "\n")
+    labels = [f"{args.controller}, u0 = {u:g}" for u in args.u0]
+    figures.plot_postures(walk.hip, walk.angles, RECORD_HZ, labels, out / "postures.png")
+    figures.plot_angles(walk.time, walk.angles, labels, out / "angles.png",
+                        reference=None if cpg is None else walk.reference, cpg=None if cpg is None else cpg.angles)
+    pictures = ["postures.png", "angles.png"]
+    if args.gif:
+        figures.animate(walk.hip, walk.angles, RECORD_HZ, labels, out / "walk.gif")
+        pictures.append("walk.gif")
+    for b, u0 in enumerate(args.u0):
+        state = "FELL" if walk.fell[b] else "walked"
+        print(f"u0 = {u0:g}: {state}, speed {walk.speed[b].item():.3f} m/s over the second half, "
+              f"distance {walk.distance[b].item():.2f} m in {args.seconds:g} s")
+    print(f"results in {out}/: summary.json, {', '.join(pictures)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
