@@ -43,7 +43,10 @@ def build_task(config: TrainConfig):
 
 TASKS = ("figure8", "biped")
 # The thesis's settings for each task: the figure 8 of chapter 3, the biped of chapter 4.
-TASK_DEFAULTS = {"figure8": {},
+# The figure 8's τ floor is dt (= 1): with the library's 0.05 (the biped's floor, where
+# dt/τ_min = 0.2) a neuron can reach dt/τ = 20 and the Euler step (2.14) blows up; at
+# c = 1 that stalled 3 of 4 seeds at E ≈ 5.7, while with τ_min = dt all 4 learn.
+TASK_DEFAULTS = {"figure8": {"tau_min": 1.0},
                  "biped": {"dt": 0.01, "hidden": 10, "activation": "relu", "lr": 0.01,
                            "grad_threshold": 10.0, "plot_every": 5000}}
 

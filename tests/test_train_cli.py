@@ -46,7 +46,7 @@ def test_a_grid_writes_one_run_per_value_a_picture_and_a_table(tmp_path):
 
 
 def test_default_logdir_is_named_from_the_flags():
-    config = train.TrainConfig(lr=0.3, grad_threshold=10.0)
+    config = train.TrainConfig(lr=0.3, grad_threshold=10.0, tau_min=1.0)  # the figure 8's floor
     assert train.run_name(config) == "gd_lr0.3_sigmoid_h30_grad-threshold10_seed0"
 
 
