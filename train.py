@@ -31,14 +31,16 @@ from leakyrnn.tasks import figure8_task
 from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, parse_dropout
 
 
+BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data
+
+
 def build_task(config: TrainConfig):
     """The task's training and test sets; the biped's data is recorded once, then cached."""
     if config.task == "figure8":
         return figure8_task(config.dt)
-    task = biped_task(config.seconds)
-    if abs(task.dt - config.dt) > 1e-12:
-        raise ValueError(f"the biped's data is sampled at dt = {task.dt:g} s; --dt {config.dt:g} does not match")
-    return task
+    if abs(BIPED_DT - config.dt) > 1e-12:
+        raise ValueError(f"the biped's data is sampled at dt = {BIPED_DT:g} s; --dt {config.dt:g} does not match")
+    return biped_task(config.seconds, sample_hz=1 / BIPED_DT)
 
 
 TASKS = ("figure8", "biped")
@@ -47,7 +49,7 @@ TASKS = ("figure8", "biped")
 # dt/τ_min = 0.2) a neuron can reach dt/τ = 20 and the Euler step (2.14) blows up; at
 # c = 1 that stalled 3 of 4 seeds at E ≈ 5.7, while with τ_min = dt all 4 learn.
 TASK_DEFAULTS = {"figure8": {"tau_min": 1.0},
-                 "biped": {"dt": 0.01, "hidden": 10, "activation": "relu", "lr": 0.01,
+                 "biped": {"dt": BIPED_DT, "hidden": 10, "activation": "relu", "lr": 0.01,
                            "grad_threshold": 10.0, "plot_every": 5000}}
 
 

@@ -1,0 +1,142 @@
+"""Bad input, everywhere: one line on stderr and exit status 2 from the tools, a ValueError or
+TypeError naming the argument from the library.  ``python tests/test_bad_inputs.py`` prints the
+table of every case and the message it gets."""
+
+import contextlib
+import io
+import math
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import train  # noqa: E402
+import walk  # noqa: E402
+from biped import simulate_walkers  # noqa: E402
+from leakyrnn import LeakyRNN  # noqa: E402
+from leakyrnn.optim import DeltaBarDelta, Momentum  # noqa: E402
+
+TRAIN_CASES = [
+    (["--epochs", "0"], "--epochs: must be a finite number in (0, inf)"),
+    (["--epochs", "-5"], "--epochs: must be"),
+    (["--epochs", "ten"], "--epochs: expected a int"),
+    (["--lr", "0"], "--lr: must be a finite number in (0, inf)"),
+    (["--lr", "nan"], "--lr: must be"),
+    (["--lr", "1,,3"], "malformed list '1,,3'"),
+    (["--lr", "0.1,abc"], "--lr: expected a float, got 'abc'"),
+    (["--dt", "0"], "--dt: must be"),
+    (["--dt", "-1"], "--dt: must be"),
+    (["--tau-min", "0"], "--tau-min: must be"),
+    (["--tau-min", "-0.05"], "--tau-min: must be"),
+    (["--tau-init", "inf"], "--tau-init: must be"),
+    (["--hidden", "0"], "--hidden: must be"),
+    (["--activation", "tanh"], "invalid choice 'tanh'"),
+    (["--optimizer", "rmsprop"], "invalid choice 'rmsprop'"),
+    (["--loss", "hinge"], "invalid choice 'hinge'"),
+    (["--task", "cartpole"], "invalid choice: 'cartpole'"),
+    (["--momentum", "1"], "--momentum: must be a finite number in [0, 1)"),
+    (["--momentum", "-0.1"], "--momentum: must be"),
+    (["--dropout", "random:1.5"], "dropout must be 'none', 'groups' or 'random:P' with 0 < P < 1"),
+    (["--dropout", "sometimes"], "dropout must be"),
+    (["--l1", "-1"], "--l1: must be a finite number in [0, inf)"),
+    (["--grad-threshold", "-10"], "--grad-threshold: must be a finite number in (0, inf) or none/inf/off"),
+    (["--clip-norm", "0"], "--clip-norm: must be"),
+    (["--seed", "-1"], "--seed: must be"),
+    (["--device", "tpu"], "--device must be 'cpu' or a CUDA device"),
+    (["--resume"], "--resume needs --logdir"),
+    (["--loss", "xent", "--activation", "linear"], "the cross-entropy cost (3.13) needs output activations"),
+    (["--dropout", "groups", "--hidden", "5"], "n_hidden"),
+    (["--tau-init", "0.5"], "tau_init (0.5) must be >= tau_min (1.0)"),
+    (["--task", "biped", "--dt", "0.02"], "the biped's data is sampled at dt = 0.01 s; --dt 0.02 does not match"),
+]
+WALK_CASES = [
+    (["--u0", "nan"], "--u0: must be a finite number"),
+    (["--u0", "5,,6"], "malformed list '5,,6'"),
+    (["--u0", "five"], "--u0: expected a float, got 'five'"),
+    (["--seconds", "0"], "--seconds: must be"),
+    (["--seconds", "-3"], "--seconds: must be"),
+    (["--controller", "pid"], "invalid choice 'pid'"),
+    (["--pd-law", "joint"], "invalid choice 'joint'"),
+    (["--integrator", "rk45"], "invalid choice 'rk45'"),
+    (["--checkpoint", "/nonexistent/walker.pt"], "does not exist"),
+]
+
+
+def run_tool(tool, argv, capsys):
+    try:
+        status = tool.main(argv)
+    except SystemExit as exit_:
+        status = exit_.code
+    return status, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", TRAIN_CASES)
+def test_train_py(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status, err = run_tool(train, ["--epochs", "1", "--no-progress", *argv], capsys)  # argv's flags win
+    assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("argv, message", WALK_CASES)
+def test_walk_py(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status, err = run_tool(walk, ["--seconds", "0.01", "--no-progress", *argv], capsys)
+    assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_walk_py_refuses_a_figure8_network_and_a_corrupt_file(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert train.main(["--epochs", "2", "--logdir", "f8", "--no-progress"]) == 0
+    capsys.readouterr()
+    status, err = run_tool(walk, ["--checkpoint", "f8/checkpoint.pt", "--no-progress"], capsys)
+    assert status == 2 and "holds a 'figure8' network, but a 'biped' network is needed" in err
+    (tmp_path / "junk.pt").write_bytes(b"\x00garbage")
+    status, err = run_tool(walk, ["--checkpoint", "junk.pt", "--no-progress"], capsys)
+    assert status == 2 and "is corrupt or not a leakyrnn checkpoint" in err
+
+
+LIBRARY_CASES = [
+    (lambda: LeakyRNN(3, 5, 2, dt=0.0), ValueError, "dt must be a finite positive number"),
+    (lambda: LeakyRNN(3, 5, 2, dt=1.0, tau_min=-1.0), ValueError, "tau_min must be"),
+    (lambda: LeakyRNN(3, 5, 2, dt=1.0, activation="softsign"), ValueError, "unknown activation 'softsign'"),
+    (lambda: LeakyRNN(3, 5, 2, dt=1.0)(torch.zeros(4, 2, 3, dtype=torch.float64)), TypeError,
+     "inputs have dtype torch.float64 but the network is torch.float32"),
+    (lambda: LeakyRNN(3, 5, 2, dt=1.0)(torch.zeros(4, 2, 7)), ValueError, "n_input = 3"),
+    (lambda: Momentum([torch.zeros(2, requires_grad=True)], lr=0.1, momentum=1.0), ValueError, "momentum"),
+    (lambda: DeltaBarDelta([torch.zeros(2, requires_grad=True)], lr=-1.0, lam=0.1), ValueError, "lr"),
+    (lambda: simulate_walkers([math.nan], 0.01), ValueError, "u0 must be finite"),
+    (lambda: simulate_walkers([5.0], -1.0), ValueError, "seconds must be positive"),
+]
+
+
+@pytest.mark.parametrize("call, error, message", LIBRARY_CASES)
+def test_library(call, error, message):
+    with pytest.raises(error, match=message.replace("(", r"\(").replace(")", r"\)")):
+        call()
+
+
+def test_a_walker_that_cannot_walk_reports_a_fall_without_nan():
+    result = simulate_walkers([1.0, 9.0], 4.0)
+    assert result.fell.all()
+    assert torch.isfinite(result.angles).all() and torch.isfinite(result.speed).all()
+
+
+if __name__ == "__main__":  # the table of the closing note
+    print("| input | message |\n|---|---|")
+    for tool, cases, extra in ((train, TRAIN_CASES, ["--no-progress"]), (walk, WALK_CASES, ["--no-progress"])):
+        for argv, _ in cases:
+            stderr = io.StringIO()
+            with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+                try:
+                    tool.main([*argv, *extra])
+                except SystemExit:
+                    pass
+            print(f"| `{Path(tool.__file__).name} {' '.join(argv)}` | {stderr.getvalue().strip()} |")
+    for call, error, _ in LIBRARY_CASES:
+        try:
+            call()
+        except (ValueError, TypeError) as raised:
+            print(f"| library: {type(raised).__name__} | {raised} |")
