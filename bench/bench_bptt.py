@@ -14,10 +14,15 @@ at the figure-8 size (3 in, 30 hidden, 2 out: N = 35, B = 8, T = 640) and the bi
 repeat (so load from other processes hits them alike); the table shows the median over
 the repeats, and every variant's time relative to the kernel.
 
+A batch section: K (default 24) figure-8 networks (different W and τ, the same patterns) trained
+as one batch, i.e. one leaky_integrator() call with weight (K, N, N), against K sequential
+calls (of leaky_integrator() and of LeakyRNN); the time per network per step.
+
 With CUDA, a GPU section: N = 512, B = 256, T = 1000, leakyrnn (torch loops on CUDA) vs
 cuDNN nn.RNN, float32, and a float64 gradcheck of leaky_integrator on CUDA.
 
     python bench/bench_bptt.py [--threads 1] [--quick] [--repeats R] [--keep-heap] [--no-gpu]
+                               [--networks K]
 """
 
 from __future__ import annotations
@@ -83,9 +88,9 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
     def functional_kernel():
         net.zero_grad(set_to_none=True)
         y0 = net.initial_state(batch)
-        states = leaky_integrator(net.effective_weight(), net.effective_tau(), inputs, y0, dt,
-                                  net.activation)
-        _mse(states[..., outputs], targets).backward()
+        prediction = leaky_integrator(net.effective_weight(), net.effective_tau(), inputs, y0, dt,
+                                      net.activation, output_start=outputs.start)
+        _mse(prediction, targets).backward()
 
     def autograd():
         net.zero_grad(set_to_none=True)
@@ -179,6 +184,57 @@ def cpu_section(args):
     return results
 
 
+def batch_section(args):
+    """K networks in one call against K sequential calls, fwd+bwd, per network per step."""
+    label, n_input, n_hidden, n_output, batch, steps, dt = SIZES[0]
+    count = args.networks
+    n = n_input + n_hidden + n_output
+    output_start = n_input + n_hidden
+    generator = torch.Generator().manual_seed(0)
+    inputs = torch.randn(steps, batch, n_input, generator=generator, dtype=torch.float64)
+    targets = torch.rand(steps, batch, n_output, generator=generator, dtype=torch.float64)
+    nets = [LeakyRNN(n_input, n_hidden, n_output, dt=dt, dtype=torch.float64,
+                     generator=torch.Generator().manual_seed(1 + j)) for j in range(count)]
+    weight = torch.stack([net.effective_weight().detach() for net in nets]).requires_grad_()
+    tau = torch.stack([net.tau.detach() for net in nets]).requires_grad_()
+    inputs_k = inputs.unsqueeze(1).expand(steps, count, batch, n_input)
+    targets_k = targets.unsqueeze(1).expand(steps, count, batch, n_output)
+    y0_k = torch.zeros(count, batch, n, dtype=torch.float64)
+    activation = nets[0].activation
+
+    def one_call():
+        weight.grad = tau.grad = None
+        outputs = leaky_integrator(weight, tau, inputs_k, y0_k, dt, activation,
+                                   output_start=output_start)
+        _mse(outputs, targets_k).mul(count).backward()  # the sum of the K networks' losses
+
+    def functional_calls():
+        for j in range(count):
+            w, t = weight[j].detach().requires_grad_(), tau[j].detach().requires_grad_()
+            outputs = leaky_integrator(w, t, inputs, y0_k[j], dt, activation, output_start=output_start)
+            _mse(outputs, targets).backward()
+
+    def module_calls():
+        for net in nets:
+            net.zero_grad(set_to_none=True)
+            prediction, _ = net(inputs)
+            _mse(prediction, targets).backward()
+
+    variants = {f"1 call, K = {count} (weight (K, N, N))": one_call,
+                f"{count} x leaky_integrator()": functional_calls,
+                f"{count} x LeakyRNN": module_calls}
+    start = time.perf_counter()
+    times = measure(variants, max(3, args.repeats // 2))
+    elapsed = time.perf_counter() - start
+    print(f"\n{count} {label} networks (N = {n}, B = {batch}, T = {steps}), kernel, f64, fwd+bwd  "
+          f"[{elapsed:.0f} s]")
+    print(f"  {'variant':38s} {'µs/net/step':>12s} {'x 1 call':>9s}")
+    base = times[f"1 call, K = {count} (weight (K, N, N))"]
+    for name, seconds in times.items():
+        print(f"  {name:38s} {seconds / count / steps * 1e6:12.2f} {seconds / base:9.2f}")
+    return times
+
+
 def gpu_section(args, device=None, steps=None):
     device = torch.device("cuda") if device is None else torch.device(device)
     cuda = device.type == "cuda"
@@ -234,6 +290,8 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=None,
                         help="repeats per variant (default 31, 5 with --quick)")
     parser.add_argument("--no-gpu", action="store_true", help="skip the CUDA section")
+    parser.add_argument("--networks", type=int, default=24,
+                        help="K of the batch section (default 24; 0 skips it)")
     parser.add_argument("--keep-heap", action="store_true",
                         help="glibc only: keep freed memory in the heap (mallopt M_TRIM_THRESHOLD, "
                              "M_MMAP_THRESHOLD), so fresh (T, B, N) tensors do not page-fault")
@@ -258,11 +316,12 @@ def main(argv=None):
         print("numba not installed: no kernel rows")
     if kernels.available():  # compile (or load from cache) outside the timings
         t0 = time.perf_counter()
-        kernels.bptt_forward(torch.zeros(2, 2, dtype=torch.float64), torch.ones(2, dtype=torch.float64),
-                             torch.zeros(1, 1, 1, dtype=torch.float64),
-                             torch.zeros(1, 2, dtype=torch.float64), LeakyRNN(1, 0, 1, dt=1).activation)
+        warm_up = LeakyRNN(1, 1, 1, dt=1, dtype=torch.float64)
+        warm_up(torch.zeros(2, 1, 1, dtype=torch.float64))[0].sum().backward()
         print(f"kernels ready in {time.perf_counter() - t0:.1f} s (compiled or loaded from cache)")
     cpu_section(args)
+    if args.networks > 0 and kernels.available():
+        batch_section(args)
     if torch.cuda.is_available() and not args.no_gpu:
         gpu_section(args)
     print(f"\ntotal {time.perf_counter() - start:.0f} s")

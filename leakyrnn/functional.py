@@ -16,8 +16,18 @@ derivative ∂L/∂y(k) (the thesis's z̃, recursion (2.19)):
 
 This is the exact gradient of the discrete forward (SPEC §1), not a discretised
 continuous adjoint.  Error-gradient normalisation (4.9): when ``grad_threshold`` is
-set, every z(k) whose norm over neurons exceeds it (per pattern) is rescaled to
-that norm before it propagates further.
+set, every z(k) whose norm over neurons exceeds it (per pattern and network) is
+rescaled to that norm before it propagates further.
+
+The caller sees only what it asks for: the states of the neurons ``output_start:``
+after every step, and the final state y(T).  So e(k) is nonzero only on those
+neurons for k < T (plus ∂L/∂y(T) on every neuron), and the backward injects it
+there, without a (T, B, N) gradient buffer.
+
+K networks of the same size, activation, dt and threshold run in one call when the
+arguments carry a leading network axis (weight (K, N, N)); each gets exactly the
+gradient it would get alone.  A single network (weight (N, N)) is the case K = 1.
+The loops below work on the batched form: y and x as (T+1 or T, K, B, N).
 
 The two time loops run in a compiled kernel where one is available
 (:mod:`leakyrnn.kernels`), else in the torch loops below; both compute the same
@@ -35,44 +45,52 @@ from .activations import Activation
 
 
 def _normalise_error_gradient_(z: torch.Tensor, threshold: float) -> None:
-    """(4.9): rescale each pattern's z (a row of ``z``) to norm ``threshold`` if it exceeds it."""
-    norm = torch.linalg.vector_norm(z, dim=1, keepdim=True)
+    """(4.9): rescale each pattern's z (``z[..., :]`` over neurons) to norm ``threshold`` if it exceeds it."""
+    norm = torch.linalg.vector_norm(z, dim=-1, keepdim=True)
     z.mul_(torch.clamp(threshold / norm, max=1.0))
 
 
 def euler_forward(weight, a, inputs, y0, activation):
-    """Run (2.12)-(2.14) for T steps; return states y(0..T) (T+1, B, N) and x(0..T-1) (T, B, N)."""
-    steps, batch = inputs.shape[0], inputs.shape[1]
-    n_input = inputs.shape[2]
-    states = inputs.new_empty(steps + 1, batch, weight.shape[0])
-    pre_activations = inputs.new_empty(steps, batch, weight.shape[0])
+    """Run (2.12)-(2.14) for T steps of K networks.
+
+    ``weight`` (K, N, N), ``a`` (K, N), ``inputs`` (T, K, B, n_input), ``y0`` (K, B, N);
+    returns the states y(0..T) (T+1, K, B, N) and x(0..T-1) (T, K, B, N).
+    """
+    steps, count, batch, n_input = inputs.shape
+    n = weight.shape[-1]
+    states = inputs.new_empty(steps + 1, count, batch, n)
+    pre_activations = inputs.new_empty(steps, count, batch, n)
     states[0] = y0
-    weight_t = weight.t()
+    weight_t = weight.transpose(1, 2)
+    a = torch.as_tensor(a).unsqueeze(-2)  # (K, 1, N) against (K, B, N)
     for k in range(steps):
-        torch.mm(states[k], weight_t, out=pre_activations[k])
+        torch.bmm(states[k], weight_t, out=pre_activations[k])
         drive = activation.function(pre_activations[k])
-        drive[:, :n_input] += inputs[k]
+        drive[..., :n_input] += inputs[k]
         torch.lerp(states[k], drive, a, out=states[k + 1])
     return states, pre_activations
 
 
-def adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold):
-    """Run (2.19) backwards; return z(0) and δ(0..T-1), z(1..T) stacked as (T, B, N).
+def adjoint_recursion(weight, a, a_sigma_prime, grad_outputs, grad_final, output_start, threshold):
+    """Run (2.19) backwards for K networks; return z(0) (K, B, N) and δ(0..T-1), z(1..T) as (T, K, B, N).
 
-    ``a_sigma_prime[k]`` is a ⊙ σ'(x(k)); ``grad_states[k]`` is e(k+1).
+    ``a_sigma_prime[k]`` is a ⊙ σ'(x(k)) (T, K, B, N).  The direct errors: ``grad_outputs[k]``
+    (T, K, B, N - output_start) is e(k+1) on the neurons ``output_start:``, and ``grad_final``
+    (K, B, N) adds to e(T); either may be None (no error).
     """
-    steps = grad_states.shape[0]
-    deltas = torch.empty_like(grad_states)
-    adjoints = torch.empty_like(grad_states)  # adjoints[k] = z(k+1)
-    one_minus_a = 1 - a
-    z = grad_states[steps - 1].clone()
+    steps = a_sigma_prime.shape[0]
+    deltas = torch.empty_like(a_sigma_prime)
+    adjoints = torch.empty_like(a_sigma_prime)  # adjoints[k] = z(k+1)
+    one_minus_a = (1 - a).unsqueeze(-2)
+    z = a_sigma_prime.new_zeros(a_sigma_prime.shape[1:]) if grad_final is None else grad_final.clone()
     for k in range(steps - 1, -1, -1):
+        if grad_outputs is not None:
+            z[..., output_start:] += grad_outputs[k]  # z(k+1) gets e(k+1)
         if threshold is not None:
             _normalise_error_gradient_(z, threshold)
         adjoints[k] = z
         torch.mul(z, a_sigma_prime[k], out=deltas[k])
-        direct = grad_states[k - 1] if k > 0 else torch.zeros_like(z)
-        z = torch.addmm(torch.addcmul(direct, one_minus_a, z), deltas[k], weight)
+        z = torch.baddbmm(one_minus_a * z, deltas[k], weight)
     if threshold is not None:
         _normalise_error_gradient_(z, threshold)
     return z, deltas, adjoints
@@ -83,63 +101,106 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
 
     Inputs: ``weight`` (N, N), ``tau`` (N,), ``inputs`` (T, B, n_input) — the external
     input of the first n_input neurons during each step — ``y0`` (B, N), the step
-    ``dt``, an :class:`Activation`, and ``grad_threshold`` (None: no normalisation).
-    Output: the states y(1..T) of every neuron, (T, B, N).
+    ``dt``, an :class:`Activation`, ``grad_threshold`` (None: no normalisation (4.9))
+    and ``output_start``.  K networks at once: weight (K, N, N), tau (K, N), inputs
+    (T, K, B, n_input), y0 (K, B, N).
+    Outputs: the states y(1..T) of the neurons ``output_start:`` (T, B, N - output_start),
+    and the final state y(T) of every neuron (B, N); batched: (T, K, B, ·) and (K, B, N).
     """
 
     @staticmethod
-    def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold):
+    def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold, output_start):
+        ctx.single = weight.dim() == 2
+        if ctx.single:  # the case K = 1
+            weight, tau, y0 = weight.unsqueeze(0), tau.unsqueeze(0), y0.unsqueeze(0)
+            inputs = inputs.unsqueeze(1)
         a = dt / tau
-        use_kernel = kernels.supports(weight, activation)
-        if use_kernel:  # also keeps what the fused backward reuses (s(x) of a sigmoid)
-            states, pre_activations, ctx.kernel_saved = kernels.bptt_forward(
-                weight, a, inputs, y0, activation)
+        # The compiled loop where it can run; it also keeps what the fused backward reuses.
+        result = kernels.bptt_forward(weight, a, inputs, y0, activation)
+        use_kernel = result is not None
+        if use_kernel:
+            states, pre_activations, ctx.kernel_saved = result
         else:
             states, pre_activations = euler_forward(weight, a, inputs, y0, activation)
         ctx.save_for_backward(weight, tau, inputs, states, pre_activations)
         ctx.dt, ctx.activation, ctx.grad_threshold = dt, activation, grad_threshold
-        ctx.use_kernel = use_kernel
-        return states[1:]
+        ctx.output_start, ctx.use_kernel = output_start, use_kernel
+        ctx.set_materialize_grads(False)  # an unused output's gradient stays None
+        outputs, final = states[1:, ..., output_start:], states[-1]
+        if ctx.single:
+            return outputs.squeeze(1), final.squeeze(0)
+        return outputs, final
 
     @staticmethod
-    def backward(ctx, grad_states):
+    def backward(ctx, grad_outputs, grad_final):
         weight, tau, inputs, states, pre_activations = ctx.saved_tensors
-        activation, n_input = ctx.activation, inputs.shape[2]
-        grad_states = grad_states.contiguous()
-        if ctx.use_kernel:  # the same numbers in one compiled pass (σ, σ' inside the loop)
-            grads = kernels.bptt_backward(weight, tau, inputs, states, pre_activations,
-                                          ctx.kernel_saved, grad_states, ctx.dt, activation,
-                                          ctx.grad_threshold)
-            if grads is not None:
-                return (*grads, None, None, None)
-        a = ctx.dt / tau
-        if pre_activations is None:  # the kernels kept s(x) of a sigmoid instead of x
-            pre_activations = states[:-1] @ weight.t()
-        a_sigma_prime = a * activation.derivative(pre_activations)
-        if ctx.use_kernel:
-            z0, deltas, adjoints = kernels.adjoint_recursion(
-                weight, a, a_sigma_prime, grad_states, ctx.grad_threshold)
-        else:
-            z0, deltas, adjoints = adjoint_recursion(
-                weight, a, a_sigma_prime, grad_states, ctx.grad_threshold)
-        n = weight.shape[0]
-        previous_states = states[:-1]
-        grad_weight = deltas.reshape(-1, n).t() @ previous_states.reshape(-1, n)  # (2.20)
-        drive = activation.function(pre_activations)
-        drive[..., :n_input] += inputs
-        grad_a = (adjoints * (drive - previous_states)).sum(dim=(0, 1))
-        grad_tau = -grad_a * ctx.dt / tau**2  # (2.21)
-        grad_inputs = a[:n_input] * adjoints[..., :n_input]
-        return grad_weight, grad_tau, grad_inputs, z0, None, None, None
+        if ctx.single:
+            grad_outputs = None if grad_outputs is None else grad_outputs.unsqueeze(1)
+            grad_final = None if grad_final is None else grad_final.unsqueeze(0)
+        grads = _backward(ctx, weight, tau, inputs, states, pre_activations, grad_outputs, grad_final)
+        if ctx.single:
+            grads = [g.squeeze(dim) for g, dim in zip(grads, (0, 0, 1, 0))]
+        return (*grads, None, None, None, None)
 
 
-def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_threshold=None):
-    """States y(1..T) of the network (2.11)-(2.14), differentiable by the exact adjoint.
+def _backward(ctx, weight, tau, inputs, states, pre_activations, grad_outputs, grad_final):
+    """(∂L/∂W, ∂L/∂τ, ∂L/∂I, ∂L/∂y(0)) of K networks by (2.19)-(2.21)."""
+    activation, threshold, output_start = ctx.activation, ctx.grad_threshold, ctx.output_start
+    if ctx.use_kernel:  # the same numbers in one compiled pass (σ, σ' inside the loop)
+        grads = kernels.bptt_backward(weight, tau, inputs, states, pre_activations, ctx.kernel_saved,
+                                      grad_outputs, grad_final, output_start, ctx.dt, activation,
+                                      threshold)
+        if grads is not None:
+            return grads
+    a = ctx.dt / tau
+    previous_states = states[:-1]
+    if pre_activations is None:  # the kernels kept s(x) of a sigmoid instead of x
+        pre_activations = previous_states @ weight.transpose(1, 2)
+    a_sigma_prime = a.unsqueeze(-2) * activation.derivative(pre_activations)
+    z0, deltas, adjoints = adjoint_recursion(weight, a, a_sigma_prime, grad_outputs, grad_final,
+                                             output_start, threshold)
+    grad_weight = torch.einsum("tkbi,tkbj->kij", deltas, previous_states)  # (2.20)
+    drive = activation.function(pre_activations)
+    n_input = inputs.shape[-1]
+    drive[..., :n_input] += inputs
+    grad_a = (adjoints * (drive - previous_states)).sum(dim=(0, 2))
+    grad_tau = -grad_a * ctx.dt / tau**2  # (2.21)
+    grad_inputs = a[:, :n_input].unsqueeze(-2) * adjoints[..., :n_input]
+    return grad_weight, grad_tau, grad_inputs, z0
 
-    See :class:`LeakyIntegratorBPTT` for the arguments.
+
+def _check_shapes(weight, tau, inputs, y0, output_start):
+    """Refuse arguments that form neither one network nor K of them (see :func:`leaky_integrator`)."""
+    lead = tuple(weight.shape[:1]) if weight.dim() == 3 else ()  # () or (K,)
+    n = weight.shape[-1]
+    if not (weight.dim() in (2, 3) and weight.shape[-2] == n and tuple(tau.shape) == lead + (n,)
+            and y0.dim() == len(lead) + 2 and tuple(y0.shape[:-2]) == lead and y0.shape[-1] == n
+            and inputs.dim() == len(lead) + 3 and tuple(inputs.shape[1:-1]) == tuple(y0.shape[:-1])
+            and inputs.shape[-1] <= n):
+        form = ("(K, N, N), (K, N), (T, K, B, n_input), (K, B, N)" if lead
+                else "(N, N), (N,), (T, B, n_input), (B, N)")
+        shapes = ", ".join(str(tuple(t.shape)) for t in (weight, tau, inputs, y0))
+        raise ValueError(f"weight, tau, inputs, y0 must have shapes {form} (n_input <= N), got {shapes}")
+    if isinstance(output_start, bool) or not isinstance(output_start, int) or not 0 <= output_start < n:
+        raise ValueError(f"output_start must be an integer in [0, {n}), got {output_start!r}")
+
+
+def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_threshold=None, *,
+                     output_start=0, return_final=False):
+    """States of the network (2.11)-(2.14) after every step, differentiable by the exact adjoint.
+
+    Returns y(1..T) of the neurons ``output_start:`` — (T, B, N - output_start), or
+    (T, K, B, N - output_start) for K networks at once (weight (K, N, N), tau (K, N),
+    inputs (T, K, B, n_input), y0 (K, B, N)) — and with ``return_final`` the pair
+    ``(outputs, final_state)``, final_state y(T) of every neuron ((B, N) or (K, B, N)).
+    ``grad_threshold`` is the error-gradient normalisation (4.9), per pattern and network
+    (None or ∞: off).  See :class:`LeakyIntegratorBPTT`.
     """
     if grad_threshold is not None and not (grad_threshold > 0 and not math.isnan(grad_threshold)):
         raise ValueError(f"grad_threshold must be positive or None, got {grad_threshold}")
     if grad_threshold == math.inf:
         grad_threshold = None
-    return LeakyIntegratorBPTT.apply(weight, tau, inputs, y0, float(dt), activation, grad_threshold)
+    _check_shapes(weight, tau, inputs, y0, output_start)
+    outputs, final = LeakyIntegratorBPTT.apply(weight, tau, inputs, y0, float(dt), activation,
+                                               grad_threshold, output_start)
+    return (outputs, final) if return_final else outputs

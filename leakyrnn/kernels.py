@@ -20,13 +20,19 @@ threading threshold at the thesis's sizes.
 - Nothing is compiled at import, and numba is not even imported: the first call
   compiles (a few seconds), and ``cache=True`` keeps the machine code on disk for
   later processes.
-- :func:`euler_forward` and :func:`adjoint_recursion` are drop-in replacements of
-  the torch loops of the same names in :mod:`leakyrnn.functional`.
-  :func:`bptt_forward` and :func:`bptt_backward` are what
-  :class:`~leakyrnn.functional.LeakyIntegratorBPTT` uses: the forward also keeps
-  s(x) = 1 / (1 + e^-x) of a sigmoid, and the backward is one pass that forms σ and
-  σ' from it, accumulates ∂L/∂W (BLAS over blocks of steps), ∂L/∂τ and ∂L/∂I, instead
-  of the half-dozen full-size torch passes of the generic backward.
+- :func:`euler_forward` is a drop-in replacement of the torch loop of the same name
+  in :mod:`leakyrnn.functional`.  :func:`bptt_forward` and :func:`bptt_backward` are
+  what :class:`~leakyrnn.functional.LeakyIntegratorBPTT` uses: the forward also keeps
+  s(x) = 1 / (1 + e^-x) of a sigmoid, and the backward is one pass that injects the
+  direct errors e(k) of the output neurons, forms σ and σ' from s, and accumulates
+  ∂L/∂W (BLAS over blocks of steps), ∂L/∂τ and ∂L/∂I, instead of the half-dozen
+  full-size torch passes of the generic backward.
+- All of them take K networks at once (weight (K, N, N), the layout of
+  :mod:`leakyrnn.functional`'s loops) and run them one after the other inside the
+  compiled loop, each exactly as it would run alone; a single network is K = 1.
+- The forward's trajectories come from a small pool of buffers (:func:`_empty`), reused
+  once no tensor refers to them: a training loop does not page-fault fresh memory every
+  epoch.  The pool keeps up to ``_POOL_SIZE`` buffers alive between calls.
 - A backward that has to build a graph (``create_graph=True``) is left to the torch
   code, as are tensors of mixed dtypes or devices.
 
@@ -44,12 +50,13 @@ import math
 import os
 import threading
 import warnings
+import weakref
 
 import numpy as np
 import torch
 
-__all__ = ["supports", "euler_forward", "adjoint_recursion", "bptt_forward", "bptt_backward", "available",
-           "enabled", "set_enabled", "disabled"]
+__all__ = ["supports", "euler_forward", "bptt_forward", "bptt_backward", "available", "enabled",
+           "set_enabled", "disabled"]
 
 # Activation codes inside the kernels.
 _SIGMOID, _LINEAR, _RELU = 0, 1, 2
@@ -99,14 +106,14 @@ def disabled():
 
 
 def supports(weight, activation) -> bool:
-    """Whether the kernels can run a network with this weight and activation."""
+    """Whether the kernels can run networks with this weight ((N, N) or (K, N, N)) and activation."""
     if not enabled():
         return False
     if getattr(activation, "name", None) not in _CODES:
         return False
     if not isinstance(weight, torch.Tensor) or weight.device.type != "cpu" or weight.dtype not in _DTYPES:
         return False
-    if weight.dim() != 2 or weight.shape[0] != weight.shape[1] or weight.shape[0] == 0:
+    if weight.dim() not in (2, 3) or weight.shape[-1] != weight.shape[-2] or weight.shape[-1] == 0:
         return False
     scale = getattr(activation, "scale", 1.0)
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale):
@@ -225,9 +232,9 @@ def _tile(vector, batch, dtype):
     return flat
 
 
-def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
-                  store_sigmoid, code, scale):
-    """states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a).
+def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
+                     store_sigmoid, code, scale):
+    """One network: states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a).
 
     x(k) goes to ``pre_activations[k]``, or with ``store_pre`` false to the scratch
     ``pre_activations[0]``.  With ``store_sigmoid`` (sigmoid activations) ``sigmoid[k]``
@@ -277,52 +284,28 @@ def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmo
                     y_next[m] = d - diff * (1.0 - am)
 
 
-def _adjoint_loop(weight, a, a_sigma_prime, grad_states, threshold, use_threshold, z,
-                  deltas, adjoints):
-    """z holds e(T) on entry and z(0) on exit; fill δ(k) and adjoints[k] = z(k+1), k = T-1 .. 0."""
-    steps, batch, n = grad_states.shape
-    size = batch * n
-    one_minus_a_flat = _tile(1.0 - a, batch, z.dtype)
-    z_flat = z.reshape(size)
-    z_new = np.empty(size, dtype=z.dtype)
-    product = np.empty((batch, n), dtype=z.dtype)
-    product_flat = product.reshape(size)
-    for k in range(steps - 1, -1, -1):
-        if use_threshold:
-            _normalise_rows(z, threshold)
-        adjoint = adjoints[k].reshape(size)
-        delta = deltas[k].reshape(size)
-        asp = a_sigma_prime[k].reshape(size)
-        for m in range(size):
-            zm = z_flat[m]
-            adjoint[m] = zm
-            delta[m] = zm * asp[m]
-        if k > 0:
-            e = grad_states[k - 1].reshape(size)
-            for m in range(size):
-                z_new[m] = e[m] + one_minus_a_flat[m] * z_flat[m]
-        else:
-            for m in range(size):
-                z_new[m] = 0.0 + one_minus_a_flat[m] * z_flat[m]
-        np.dot(deltas[k], weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
-        for m in range(size):
-            z_flat[m] = z_new[m] + product_flat[m]
-    if use_threshold:
-        _normalise_rows(z, threshold)
+def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
+                  store_sigmoid, code, scale):
+    """K networks, one after the other: ``weight_t[j]`` = W_jᵀ, ``inputs[:, j]``, ``states[j]`` ..."""
+    for j in range(weight_t.shape[0]):
+        _forward_network(weight_t[j], a[j], inputs[:, j], states[j], pre_activations[j], store_pre,
+                         sigmoid[j], store_sigmoid, code, scale)
 
 
-def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, have_sigmoid,
-                   grad_states, code, scale, threshold, use_threshold, chunk,
-                   z, grad_weight, grad_tau, grad_inputs):
-    """The whole adjoint pass (2.19)-(2.21), a = dt / τ.
+def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid, have_sigmoid,
+                      grad_outputs, have_outputs, output_start, code, scale, threshold,
+                      use_threshold, chunk, z, grad_weight, grad_tau, grad_inputs):
+    """The whole adjoint pass (2.19)-(2.21) of one network, a = dt / τ.
 
-    z holds e(T) on entry and z(0) on exit.  Fills ∂L/∂W = Σ_k δ(k) y(k)ᵀ (BLAS, over
-    blocks of ``chunk`` steps whose δ stay in cache), ∂L/∂I(k) = a ⊙ z(k+1), and
-    ∂L/∂τ = -∂L/∂a · dt / τ² with ∂L/∂a = Σ_k z(k+1) ⊙ (σ(x(k)) + I(k) - y(k)).  With
-    ``have_sigmoid``, ``sigmoid`` holds s(x(k)) from the forward.
+    z holds ∂L/∂y(T) from the final state on entry and z(0) on exit; with
+    ``have_outputs``, ``grad_outputs[k]`` is e(k+1) on the neurons ``output_start:``.
+    Fills ∂L/∂W = Σ_k δ(k) y(k)ᵀ (BLAS, over blocks of ``chunk`` steps whose δ stay
+    in cache), ∂L/∂I(k) = a ⊙ z(k+1), and ∂L/∂τ = -∂L/∂a · dt / τ² with
+    ∂L/∂a = Σ_k z(k+1) ⊙ (σ(x(k)) + I(k) - y(k)).  With ``have_sigmoid``,
+    ``sigmoid`` holds s(x(k)) from the forward.
     """
-    steps, batch, n = grad_states.shape
-    n_input = inputs.shape[2]
+    steps, batch, n_input = inputs.shape
+    n = weight.shape[0]
     size = batch * n
     a = np.empty(n, dtype=z.dtype)
     for i in range(n):
@@ -331,7 +314,6 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
     one_minus_a_flat = _tile(1.0 - a, batch, z.dtype)
     grad_a_flat = np.zeros(size, dtype=np.float64)
     external = np.zeros(size, dtype=z.dtype)  # I(k) on the input neurons, 0 elsewhere
-    no_error = np.zeros(size, dtype=z.dtype)  # e(0): y(0) gets no direct error here
     sig = np.empty(size, dtype=np.float64)
     dsig = np.empty(size, dtype=np.float64)
     bits = np.empty((2, size), dtype=np.int64)
@@ -344,6 +326,10 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
         for j in range(n):
             grad_weight[i, j] = 0.0
     for k in range(steps - 1, -1, -1):
+        if have_outputs:  # z(k+1) gets e(k+1)
+            for b in range(batch):
+                for i in range(output_start, n):
+                    z[b, i] += grad_outputs[k, b, i - output_start]
         if use_threshold:
             _normalise_rows(z, threshold)
         for b in range(batch):
@@ -351,7 +337,6 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
                 external[b * n + i] = inputs[k, b, i]
                 grad_inputs[k, b, i] = a_flat[i] * z[b, i]
         y = states[k].reshape(size)
-        e = grad_states[k - 1].reshape(size) if k > 0 else no_error
         first = (k // chunk) * chunk
         delta_k = block[k - first]
         delta = delta_k.reshape(size)
@@ -363,14 +348,14 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
                 zm = z_flat[m]
                 delta[m] = zm * (a_flat[m] * (sg * (1.0 - s)))
                 grad_a_flat[m] += zm * ((sg + external[m]) - y[m])
-                z_flat[m] = e[m] + one_minus_a_flat[m] * zm
+                z_flat[m] = one_minus_a_flat[m] * zm
         else:
             _sigma(pre_activations[k].reshape(size), sig, dsig, code, scale, bits, True)
             for m in range(size):
                 zm = z_flat[m]
                 delta[m] = zm * (a_flat[m] * dsig[m])
                 grad_a_flat[m] += zm * ((sig[m] + external[m]) - y[m])
-                z_flat[m] = e[m] + one_minus_a_flat[m] * zm
+                z_flat[m] = one_minus_a_flat[m] * zm
         np.dot(delta_k, weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
         for m in range(size):
             z_flat[m] += product_flat[m]
@@ -389,6 +374,17 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
         for b in range(batch):
             grad_a += grad_a_flat[b * n + i]
         grad_tau[i] = -grad_a * dt / (tau[i] * tau[i])
+
+
+def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, have_sigmoid,
+                   grad_outputs, have_outputs, output_start, code, scale, threshold,
+                   use_threshold, chunk, z, grad_weight, grad_tau, grad_inputs):
+    """K networks, one after the other (each exactly as it would run alone)."""
+    for j in range(weight.shape[0]):
+        _backward_network(weight[j], tau[j], dt, inputs[:, j], states[j], pre_activations[j],
+                          sigmoid[j], have_sigmoid, grad_outputs[:, j], have_outputs, output_start,
+                          code, scale, threshold, use_threshold, chunk, z[j], grad_weight[j],
+                          grad_tau[j], grad_inputs[:, j])
 
 
 def _kernels():
@@ -415,12 +411,13 @@ def _compile_lazily():
 
     options = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
     module = globals()
-    for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile"):
+    for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile", "_forward_network",
+                 "_backward_network"):
         function = module[name]
         if not isinstance(function, numba.core.registry.CPUDispatcher):
             module[name] = numba.njit(**options)(function)
     compiled = {name: numba.njit(**options)(module[name])
-                for name in ("_forward_loop", "_adjoint_loop", "_backward_loop")}
+                for name in ("_forward_loop", "_backward_loop")}
     _state["compiled"] = compiled
 
 
@@ -444,19 +441,29 @@ def _run(name, *args) -> bool:
 
 
 # --------------------------------------------------------------------------- wrappers
+# The loops take K networks with their data in "kernel layout": y, x and s(x) as
+# (K, T(+1), B, N), C-contiguous, so that each network's trajectory is one block (the
+# dW product of a block of steps reads it in place); inputs and errors stay in the
+# callers' (T, K, B, ·) layout and are read entry by entry.  The wrappers hand the
+# (K, T(+1), B, N) tensors back as (T(+1), K, B, N) views, the layout of the torch loops.
 
 def _array(tensor: torch.Tensor) -> np.ndarray:
     return tensor.detach().contiguous().numpy()
 
 
-def _vector(vector, n: int, dtype) -> np.ndarray:
-    """``vector`` (a tensor or number) as a contiguous (N,) array of ``dtype``."""
-    vector = torch.as_tensor(vector).detach()
-    if vector.dtype != dtype:
-        vector = vector.to(dtype)
-    if vector.shape != (n,):
-        vector = torch.broadcast_to(vector, (n,))
-    return vector.contiguous().numpy()
+def _kernel_layout(tensor: torch.Tensor) -> np.ndarray:
+    """A (T, K, B, N) tensor as the (K, T, B, N) C-contiguous array (no copy for the wrappers' own)."""
+    return _array(tensor.transpose(0, 1))
+
+
+def _per_network(values, shape, dtype) -> np.ndarray:
+    """``values`` (a tensor or number, broadcastable to ``shape`` = (K, N)) as a contiguous array."""
+    values = torch.as_tensor(values).detach()
+    if values.dtype != dtype:
+        values = values.to(dtype)
+    if tuple(values.shape) != shape:
+        values = torch.broadcast_to(values, shape)
+    return values.contiguous().numpy()
 
 
 def _usable(tensors, dtype) -> bool:
@@ -466,36 +473,66 @@ def _usable(tensors, dtype) -> bool:
     return not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
 
 
+# The trajectories (K, T+1, B, N) and s(x) or x of a forward live in buffers that are
+# reused once no tensor refers to them any more.  A fresh buffer of that size costs a
+# page fault on its first touch of every page (and the kernel's zeroing of it), which
+# for a batch of K networks is as much as the loop's arithmetic.  numpy allocates them,
+# with transparent huge pages where the system offers them.
+_POOL_SIZE = 6
+_pool: list = []  # [buffer, weak reference to the array handed out of it, or None]
+
+
+def _empty(shape, dtype: torch.dtype) -> torch.Tensor:
+    """An uninitialised C-contiguous tensor, from a pooled buffer nobody uses any more if one fits."""
+    np_dtype = np.float64 if dtype == torch.float64 else np.float32
+    nbytes = math.prod(shape) * np.dtype(np_dtype).itemsize
+    with _lock:
+        free = [index for index, entry in enumerate(_pool) if entry[1] is None or entry[1]() is None]
+        fits = [index for index in free if _pool[index][0].nbytes == nbytes]
+        if fits:
+            entry = _pool[fits[0]]
+        else:
+            if len(_pool) >= _POOL_SIZE and free:
+                del _pool[free[0]]
+            entry = [np.empty(nbytes, dtype=np.uint8), None]
+            if len(_pool) < _POOL_SIZE:
+                _pool.append(entry)
+        array = entry[0].view(np_dtype).reshape(shape)
+        entry[1] = weakref.ref(array)  # dies with the last tensor on it (torch.from_numpy holds it)
+    return torch.from_numpy(array)
+
+
 # The forward keeps s(x) of a sigmoid for the backward up to this size (beyond it, the
-# backward evaluates the exp again rather than hold another (T, B, N) tensor).
+# backward evaluates the exp again rather than hold another (T, K, B, N) tensor).
 _SAVE_MAX_BYTES = 256 << 20
 
 
 def _forward(weight, a, inputs, y0, activation, keep_sigmoid):
     """(states, pre_activations, saved) from the compiled loop, or None if it cannot run."""
     a = torch.as_tensor(a)
-    if (not supports(weight, activation) or inputs.dim() != 3 or y0.dim() != 2
+    if (not supports(weight, activation) or weight.dim() != 3 or inputs.dim() != 4 or y0.dim() != 3
             or not _usable((weight, a, inputs, y0), weight.dtype)):
         return None
-    steps, batch = inputs.shape[0], inputs.shape[1]
-    n = weight.shape[0]
+    steps, count, batch = inputs.shape[:3]
+    n = weight.shape[-1]
     code = _CODES[activation.name]
     keep = (keep_sigmoid and code == _SIGMOID and _state["save_sigmoid"]
-            and steps * batch * n * weight.element_size() <= _SAVE_MAX_BYTES)
-    states = inputs.new_empty(steps + 1, batch, n)
+            and steps * count * batch * n * weight.element_size() <= _SAVE_MAX_BYTES)
+    states = _empty((count, steps + 1, batch, n), weight.dtype)
     # Keeping s(x), the backward needs no x(k): x(k) goes to a one-step scratch.
-    pre_activations = inputs.new_empty(1 if keep else steps, batch, n)
-    saved = inputs.new_empty(steps, batch, n) if keep else None
-    states[0] = y0
+    pre_activations = (inputs.new_empty(count, 1, batch, n) if keep
+                       else _empty((count, steps, batch, n), weight.dtype))
+    saved = _empty((count, steps, batch, n), weight.dtype) if keep else None
+    states[:, 0] = y0
     if steps > 0 and batch > 0 and not _run(
-            "_forward_loop", _array(weight.t()), _vector(a, n, weight.dtype), _array(inputs),
-            states.numpy(), pre_activations.numpy(), not keep,
+            "_forward_loop", _array(weight.transpose(1, 2)),
+            _per_network(a, (count, n), weight.dtype), _array(inputs), states.numpy(),
+            pre_activations.numpy(), not keep,
             (pre_activations if saved is None else saved).numpy(), keep, code,
             float(activation.scale)):
         return None
-    if keep:
-        pre_activations = None
-    return states, pre_activations, saved
+    pre_activations = None if keep else pre_activations.transpose(0, 1)
+    return states.transpose(0, 1), pre_activations, None if saved is None else saved.transpose(0, 1)
 
 
 def euler_forward(weight, a, inputs, y0, activation):
@@ -511,41 +548,13 @@ def euler_forward(weight, a, inputs, y0, activation):
 def bptt_forward(weight, a, inputs, y0, activation):
     """:func:`euler_forward` plus what :func:`bptt_backward` reuses: ``(states, pre_activations, saved)``.
 
-    ``saved`` is s(x(k)) = 1 / (1 + e^-x(k)) (T, B, N) for the sigmoids (the backward
+    ``saved`` is s(x(k)) = 1 / (1 + e^-x(k)) (T, K, B, N) for the sigmoids (the backward
     then needs no exp), None otherwise.  With ``saved``, ``pre_activations`` is None (it
-    would be a third (T, B, N) tensor the backward never reads); a backward that needs it
-    after all (:mod:`leakyrnn.functional`'s generic one) recomputes x(k) = W y(k) from the
-    states.
+    would be a third (T, K, B, N) tensor the backward never reads); a backward that needs
+    it after all (:mod:`leakyrnn.functional`'s generic one) recomputes x(k) = W y(k) from
+    the states.  Returns None when the kernels cannot take the call (see :func:`supports`).
     """
-    result = _forward(weight, a, inputs, y0, activation, keep_sigmoid=True)
-    if result is None:
-        from . import functional
-
-        return (*functional.euler_forward(weight, a, inputs, y0, activation), None)
-    return result
-
-
-def adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold):
-    """The kernel version of :func:`leakyrnn.functional.adjoint_recursion` (same arguments and results)."""
-    a = torch.as_tensor(a)
-    steps = grad_states.shape[0]
-    if (enabled() and steps > 0 and grad_states.dim() == 3 and weight.dim() == 2
-            and a_sigma_prime.shape == grad_states.shape
-            and _usable((weight, a, a_sigma_prime, grad_states), weight.dtype)
-            and weight.dtype in _DTYPES):
-        batch, n = grad_states.shape[1], grad_states.shape[2]
-        deltas = grad_states.new_empty(grad_states.shape)
-        adjoints = grad_states.new_empty(grad_states.shape)
-        z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
-        if batch == 0 or _run(
-                "_adjoint_loop", _array(weight), _vector(a, n, weight.dtype),
-                _array(a_sigma_prime), _array(grad_states),
-                0.0 if threshold is None else float(threshold), threshold is not None,
-                z.numpy(), deltas.numpy(), adjoints.numpy()):
-            return z, deltas, adjoints
-    from . import functional
-
-    return functional.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
+    return _forward(weight, a, inputs, y0, activation, keep_sigmoid=True)
 
 
 # Steps per dW block: the block's GEMM (N x rows x N) stays under OpenBLAS's threading
@@ -554,40 +563,48 @@ def adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold):
 _BLOCK_MNK = 200_000
 
 
-def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_states, dt,
-                  activation, threshold):
+def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_outputs, grad_final,
+                  output_start, dt, activation, threshold):
     """The whole backward of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` in one kernel pass.
 
-    ``saved`` is the third result of :func:`bptt_forward` (or None).  Returns
+    K networks: ``weight`` (K, N, N), ``tau`` (K, N), ``inputs`` (T, K, B, n_input), and
+    ``states``, ``pre_activations``, ``saved`` as :func:`bptt_forward` returned them.
+    ``grad_outputs`` (T, K, B, N - output_start) is ∂L/∂y(1..T) of the neurons
+    ``output_start:``, ``grad_final`` (K, B, N) is ∂L/∂y(T); either may be None.  Returns
     ``(grad_weight, grad_tau, grad_inputs, grad_y0)``, equal to what the generic backward
     computes, or None when the kernels cannot take the call (then the caller runs the
     generic backward).
     """
-    steps = grad_states.shape[0]
-    tensors = (weight, tau, inputs, states, grad_states)
-    if (not supports(weight, activation) or steps == 0 or grad_states.dim() != 3
-            or not _usable(tensors, weight.dtype)):
+    steps, count, batch = inputs.shape[:3]
+    n = weight.shape[-1]
+    errors = [t for t in (grad_outputs, grad_final) if t is not None]
+    if (not supports(weight, activation) or weight.dim() != 3 or steps == 0
+            or not _usable((weight, tau, inputs, states, *errors), weight.dtype)):
         return None
-    batch, n = grad_states.shape[1], grad_states.shape[2]
     dtype = weight.dtype
-    have_saved = saved is not None and saved.shape == grad_states.shape and _usable((saved,), dtype)
+    have_saved = saved is not None and _usable((saved,), dtype)
     if pre_activations is None:
         if not have_saved:
             return None
         pre_activations = saved  # not read: s(x) is all the backward needs
-    elif pre_activations.shape != grad_states.shape or not _usable((pre_activations,), dtype):
+    elif not _usable((pre_activations,), dtype):
         return None
-    grad_weight = weight.new_empty(n, n)
-    grad_tau = weight.new_empty(n)
+    grad_weight = weight.new_empty(count, n, n)
+    grad_tau = weight.new_empty(count, n)
     grad_inputs = inputs.new_empty(inputs.shape)
-    z = grad_states[steps - 1].clone(memory_format=torch.contiguous_format)
+    if grad_final is None:
+        z = weight.new_zeros(count, batch, n)
+    else:
+        z = grad_final.clone(memory_format=torch.contiguous_format)
     if batch == 0:
-        return weight.new_zeros(n, n), weight.new_zeros(n), grad_inputs, z
+        return weight.new_zeros(count, n, n), weight.new_zeros(count, n), grad_inputs, z
     chunk = max(1, min(steps, _BLOCK_MNK // (batch * n * n)))
-    if not _run("_backward_loop", _array(weight), _vector(tau, n, dtype), float(dt),
-                _array(inputs), _array(states), _array(pre_activations),
-                _array(saved) if have_saved else _array(pre_activations), have_saved,
-                _array(grad_states), _CODES[activation.name], float(activation.scale),
+    pre_activations = _kernel_layout(pre_activations)
+    if not _run("_backward_loop", _array(weight), _per_network(tau, (count, n), dtype), float(dt),
+                _array(inputs), _kernel_layout(states), pre_activations,
+                _kernel_layout(saved) if have_saved else pre_activations, have_saved,
+                _array(inputs if grad_outputs is None else grad_outputs), grad_outputs is not None,
+                output_start, _CODES[activation.name], float(activation.scale),
                 0.0 if threshold is None else float(threshold), threshold is not None, chunk,
                 z.numpy(), grad_weight.numpy(), grad_tau.numpy(), grad_inputs.numpy()):
         return None

@@ -173,18 +173,25 @@ class LeakyRNN(nn.Module):
                              f"{self.n_neurons}), got {y0.dtype} {tuple(y0.shape)}")
         return y0
 
+    def _run(self, inputs, y0, connectivity, output_start):
+        """y(1..T) of the neurons ``output_start:`` (time-major, (T, B, ·)), y(T), y(0), unbatched."""
+        time_major, unbatched = self._time_major_inputs(inputs)
+        y0 = self._check_y0(y0, time_major.shape[1], unbatched)
+        after_steps, final = leaky_integrator(
+            self.effective_weight(connectivity), self.effective_tau(), time_major, y0, self.dt,
+            self.activation, self.grad_threshold, output_start=output_start, return_final=True)
+        return after_steps, final, y0, unbatched
+
+    def _caller_layout(self, time_major: torch.Tensor, unbatched: bool) -> torch.Tensor:
+        if unbatched:
+            return time_major.squeeze(1)
+        return time_major.transpose(0, 1) if self.batch_first else time_major
+
     def states(self, inputs: torch.Tensor, y0: torch.Tensor | None = None, *,
                connectivity: torch.Tensor | None = None) -> torch.Tensor:
         """Every neuron's trajectory y(0..T): (T+1, B, N), or (B, T+1, N) with batch_first."""
-        time_major, unbatched = self._time_major_inputs(inputs)
-        y0 = self._check_y0(y0, time_major.shape[1], unbatched)
-        trajectory = leaky_integrator(self.effective_weight(connectivity), self.effective_tau(),
-                                      time_major, y0, self.dt, self.activation,
-                                      self.grad_threshold)
-        trajectory = torch.cat([y0.unsqueeze(0), trajectory])
-        if unbatched:
-            return trajectory.squeeze(1)
-        return trajectory.transpose(0, 1) if self.batch_first else trajectory
+        after_steps, _, y0, unbatched = self._run(inputs, y0, connectivity, 0)
+        return self._caller_layout(torch.cat([y0.unsqueeze(0), after_steps]), unbatched)
 
     def forward(self, inputs: torch.Tensor, y0: torch.Tensor | None = None, *,
                 connectivity: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -194,10 +201,8 @@ class LeakyRNN(nn.Module):
         activation after step k, (T, B, n_output) (batch_first: (B, T, n_output));
         ``final_state`` is y(T) of every neuron, (B, N).
         """
-        trajectory = self.states(inputs, y0, connectivity=connectivity)
-        time_axis = 1 if self.batch_first and trajectory.dim() == 3 else 0
-        after_steps = trajectory.narrow(time_axis, 1, trajectory.shape[time_axis] - 1)
-        return after_steps[..., self.output_slice], trajectory.select(time_axis, -1)
+        outputs, final, _, unbatched = self._run(inputs, y0, connectivity, self.output_slice.start)
+        return self._caller_layout(outputs, unbatched), final.squeeze(0) if unbatched else final
 
     def extra_repr(self) -> str:
         text = (f"{self.n_input}, {self.n_hidden}, {self.n_output}, dt={self.dt:g}, "

@@ -69,42 +69,55 @@ def test_environment_switch(monkeypatch):
     assert kernels.supports(weight, get_activation("sigmoid"))
 
 
+def _one_of_k(weight, a, inputs, y0):
+    """A single network's arguments as the K = 1 case of the loops' batched form."""
+    return weight.unsqueeze(0), torch.as_tensor(a).unsqueeze(0), inputs.unsqueeze(1), y0.unsqueeze(0)
+
+
 @pytest.mark.parametrize("name,scale", ACTIVATIONS)
-@pytest.mark.parametrize("threshold", [None, 0.4])
+@pytest.mark.parametrize("count", [1, 3])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_loops_match_torch(name, scale, threshold, seed):
+def test_forward_loop_matches_torch(name, scale, count, seed):
     activation = _activation(name, scale)
-    weight, tau, inputs, y0, dt, grad_states = _problem(seed)
-    a = dt / tau
+    problems = [_problem(seed, steps=17, batch=3, n=7, n_input=2, dt=0.4 + 0.1 * j) for j in range(count)]
+    weight, a, inputs, y0 = (torch.stack(parts, dim) for parts, dim in zip(
+        zip(*[(p[0], p[4] / p[1], p[2], p[3]) for p in problems]), (0, 0, 1, 0)))
     states, pre = kernels.euler_forward(weight, a, inputs, y0, activation)
     states_ref, pre_ref = functional.euler_forward(weight, a, inputs, y0, activation)
+    assert states.shape == (18, count, 3, 7) and pre.shape == (17, count, 3, 7)
     _assert_close(states, states_ref)
     _assert_close(pre, pre_ref)
-    a_sigma_prime = a * activation.derivative(pre_ref)
-    results = kernels.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
-    expected = functional.adjoint_recursion(weight, a, a_sigma_prime, grad_states, threshold)
-    for actual, wanted in zip(results, expected):  # z0, deltas, adjoints
-        _assert_close(actual, wanted)
 
 
-def _gradients(weight, tau, inputs, y0, dt, activation, threshold, grad_states, **grad_kwargs):
+def _gradients(weight, tau, inputs, y0, dt, activation, threshold, grad_states, output_start=0,
+               grad_final=None, **grad_kwargs):
+    """States and (dW, dτ, dI, dy0) of L = Σ grad_states · outputs (+ grad_final · y(T))."""
     leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
-    states = leaky_integrator(*leaves[:2], leaves[2], leaves[3], dt, activation, threshold)
-    grads = torch.autograd.grad(states, leaves, grad_states, **grad_kwargs)
-    return [states.detach()] + [g.detach() for g in grads]
+    outputs, final = leaky_integrator(*leaves[:2], leaves[2], leaves[3], dt, activation, threshold,
+                                      output_start=output_start, return_final=True)
+    loss = (outputs * grad_states[..., output_start:]).sum()
+    if grad_final is not None:
+        loss = loss + (final * grad_final).sum()
+    grads = torch.autograd.grad(loss, leaves, **grad_kwargs)
+    return [outputs.detach(), final.detach()] + [g.detach() for g in grads]
 
 
 @pytest.mark.parametrize("name,scale", ACTIVATIONS)
 @pytest.mark.parametrize("threshold", [None, 0.4])
 @pytest.mark.parametrize("seed", [3, 4])
-def test_fused_backward_matches_torch(name, scale, threshold, seed):
+@pytest.mark.parametrize("errors", ["all states", "outputs", "outputs and final", "final"])
+def test_fused_backward_matches_torch(name, scale, threshold, seed, errors):
     """The whole LeakyIntegratorBPTT (compiled forward, one-pass backward) against the torch loops."""
     activation = _activation(name, scale)
-    problem = _problem(seed)
-    fused = _gradients(*problem[:5], activation, threshold, problem[5])
+    problem = _problem(seed, n_input=1)
+    n = problem[0].shape[0]
+    output_start = 0 if errors == "all states" else n - 1 - seed % 2
+    grad_final = torch.randn(problem[3].shape, dtype=problem[3].dtype) if "final" in errors else None
+    grad_states = problem[5] * (0 if errors == "final" else 1)
+    fused = _gradients(*problem[:5], activation, threshold, grad_states, output_start, grad_final)
     with kernels.disabled():
-        plain = _gradients(*problem[:5], activation, threshold, problem[5])
-    for actual, wanted in zip(fused, plain):  # states, dW, dτ, dI, dy0
+        plain = _gradients(*problem[:5], activation, threshold, grad_states, output_start, grad_final)
+    for actual, wanted in zip(fused, plain):  # outputs, final, dW, dτ, dI, dy0
         _assert_close(actual, wanted)
 
 
@@ -131,7 +144,7 @@ def test_matches_plain_autograd(name, scale):
     leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
     states = leaky_integrator_autograd(*leaves, dt, activation)
     grads = torch.autograd.grad(states, leaves, grad_states)
-    for actual, wanted in zip(fused, [states.detach(), *grads]):
+    for actual, wanted in zip(fused, [states.detach(), states[-1].detach(), *grads]):
         _assert_close(actual, wanted, rtol=1e-12)
 
 
@@ -146,7 +159,12 @@ def test_gradcheck_with_kernel(name, scale):
     def run(weight, tau, inputs, y0):
         return leaky_integrator(weight, tau, inputs, y0, dt, activation)
 
+    def outputs_and_final(weight, tau, inputs, y0):
+        return leaky_integrator(weight, tau, inputs, y0, dt, activation, output_start=3,
+                                return_final=True)
+
     assert torch.autograd.gradcheck(run, (weight, tau, inputs, y0))
+    assert torch.autograd.gradcheck(outputs_and_final, (weight, tau, inputs, y0))
 
 
 def test_custom_activation_falls_back():
@@ -159,7 +177,7 @@ def test_custom_activation_falls_back():
     leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
     states = leaky_integrator_autograd(*leaves, dt, activation)
     grads = torch.autograd.grad(states, leaves, grad_states)
-    for actual, wanted in zip(fused, [states.detach(), *grads]):
+    for actual, wanted in zip(fused, [states.detach(), states[-1].detach(), *grads]):
         _assert_close(actual, wanted, rtol=1e-12)
 
     def run(weight, tau):
@@ -187,8 +205,8 @@ def test_odd_layouts_and_sizes():
     y0_nc = y0.t().contiguous().t()
     a = dt / tau
     for w, i, y in [(weight_t, inputs_nc, y0_nc), (weight, inputs[:, :, :0], y0)]:
-        states, pre = kernels.euler_forward(w, a, i, y, activation)
-        states_ref, pre_ref = functional.euler_forward(w, a, i, y, activation)
+        states, pre = kernels.euler_forward(*_one_of_k(w, a, i, y), activation)
+        states_ref, pre_ref = functional.euler_forward(*_one_of_k(w, a, i, y), activation)
         _assert_close(states, states_ref)
         _assert_close(pre, pre_ref)
     # one step, one pattern
@@ -208,8 +226,8 @@ def test_extreme_pre_activations():
     weight = torch.eye(10, dtype=torch.float64)
     y0 = x.clone()
     inputs = torch.zeros(1, 1, 0, dtype=torch.float64)
-    states, pre = kernels.euler_forward(weight, torch.ones(10, dtype=torch.float64), inputs, y0,
-                                        activation)
+    states, pre = kernels.euler_forward(*_one_of_k(weight, torch.ones(10, dtype=torch.float64),
+                                                   inputs, y0), activation)
     expected = torch.sigmoid(x)
     assert torch.allclose(states[1], expected, rtol=1e-15, atol=1e-300)
     weight = torch.eye(10, dtype=torch.float64)
@@ -217,10 +235,10 @@ def test_extreme_pre_activations():
     y0[0, 3] = float("nan")
     a = torch.full((10,), 0.3, dtype=torch.float64)
     inputs = torch.zeros(1, 2, 0, dtype=torch.float64)
-    states, _ = kernels.euler_forward(weight, a, inputs, y0, activation)
-    states_ref, _ = functional.euler_forward(weight, a, inputs, y0, activation)
+    states, _ = kernels.euler_forward(*_one_of_k(weight, a, inputs, y0), activation)
+    states_ref, _ = functional.euler_forward(*_one_of_k(weight, a, inputs, y0), activation)
     assert torch.equal(torch.isnan(states), torch.isnan(states_ref))
-    assert torch.isnan(states[1, 0]).any() and not torch.isnan(states[1, 1]).any()
+    assert torch.isnan(states[1, 0, 0]).any() and not torch.isnan(states[1, 0, 1]).any()
 
 
 def test_import_does_not_compile():
@@ -279,5 +297,21 @@ def test_backward_after_switching_kernels_off():
     with kernels.disabled():
         grads = torch.autograd.grad(states, leaves, grad_states)
     expected = _gradients(weight, tau, inputs, y0, dt, activation, 0.5, grad_states)
+    del expected[1]  # the final state
     for actual, wanted in zip([states.detach(), *grads], expected):
         _assert_close(actual, wanted)
+
+
+def test_pooled_buffers_are_reused_only_when_free():
+    """The forward's big buffers come from a pool; one still referred to is never handed out again."""
+    activation = get_activation("sigmoid")
+    weight, tau, inputs, y0, dt, _ = _problem(13, steps=20, batch=3, n=6, n_input=2)
+    first = leaky_integrator(weight, tau, inputs, y0, dt, activation)
+    kept = first.clone()
+    second = leaky_integrator(2 * weight, tau, inputs, y0, dt, activation)
+    assert torch.equal(first, kept) and not torch.equal(second, kept)
+    pointer = second.data_ptr()
+    del second
+    third = leaky_integrator(2 * weight, tau, inputs, y0, dt, activation)
+    assert third.data_ptr() == pointer  # the freed buffer, not a fresh one
+    assert torch.equal(first, kept)
