@@ -28,7 +28,7 @@ from leakyrnn.distributed import Sweep
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
 from biped.task import biped_task
 from leakyrnn.tasks import figure8_task
-from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, parse_dropout
+from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, fit_population, parse_dropout
 
 
 BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data
@@ -116,6 +116,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--logdir", type=Path, default=None,
                         help="default: runs/<task>/<name built from the flags>")
     parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
+    parser.add_argument("--population", type=positive_int, default=32,
+                        help="a grid trains up to this many runs of the same shape as one batch (1: one by one)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.resume and args.logdir is None:
@@ -157,6 +159,14 @@ def run_name(config: TrainConfig) -> str:
     return "_".join(parts + [f"seed{config.seed}"])
 
 
+def populations(runs: list, size: int) -> list[list]:
+    """Group a grid's runs that can train as one batch (same shape), at most ``size`` to a group."""
+    groups: dict[tuple, list] = {}
+    for settings, config in runs:
+        groups.setdefault(config.shape_key(), []).append((settings, config))
+    return [group[i:i + size] for group in groups.values() for i in range(0, len(group), size)]
+
+
 def report(summary: dict, logdir: Path) -> None:
     state = "diverged (*)" if summary["diverged"] else "done"
     print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
@@ -187,12 +197,14 @@ def main(argv=None) -> int:
         if sweep.world_size > 1 and args.logdir is None:
             raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
         mine = []
-        for settings, run_config in sweep.share(runs):
-            logdir = grid_dir / run_name(run_config)
-            resume = args.resume and (logdir / "checkpoint.pt").exists()
-            summary = fit(run_config, task, logdir, progress=not args.no_progress, resume=resume)
-            report(summary, logdir)
-            mine.append(run_result(label_of(settings), logdir))
+        for population in populations(sweep.share(runs), args.population):
+            configs = [run_config for _, run_config in population]
+            logdirs = [grid_dir / run_name(run_config) for run_config in configs]
+            resume = args.resume and all((logdir / "checkpoint.pt").exists() for logdir in logdirs)
+            summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
+            for (settings, _), summary, logdir in zip(population, summaries, logdirs):
+                report(summary, logdir)
+                mine.append(run_result(label_of(settings), logdir))
         results = sweep.gather(mine)
         sweep.close()
         if sweep.is_leader:

@@ -15,15 +15,16 @@ import weakref
 import torch
 from torch.optim.optimizer import register_optimizer_step_post_hook
 
-_networks: weakref.WeakSet = weakref.WeakSet()
+_network_of_tau: weakref.WeakValueDictionary = weakref.WeakValueDictionary()  # id(τ) → network
 _hook_handle = None
 
 
 def _project_after_step(optimizer: torch.optim.Optimizer, args, kwargs) -> None:
-    stepped = {id(p) for group in optimizer.param_groups for p in group["params"]}
-    for network in list(_networks):
-        if id(network.tau) in stepped:
-            network.project_tau_()
+    for group in optimizer.param_groups:
+        for parameter in group["params"]:
+            network = _network_of_tau.get(id(parameter))
+            if network is not None and network.tau is parameter:
+                network.project_tau_()
 
 
 def enrol(network) -> None:
@@ -31,4 +32,4 @@ def enrol(network) -> None:
     global _hook_handle
     if _hook_handle is None:
         _hook_handle = register_optimizer_step_post_hook(_project_after_step)
-    _networks.add(network)
+    _network_of_tau[id(network.tau)] = network

@@ -1,7 +1,10 @@
 """The training loop: BPTT epochs over a :class:`SequenceTask`, logged to TensorBoard.
 
 One epoch is a forward and backward pass over every training pattern as one
-batch and one optimizer step (SPEC §2).  Every ``eval_every`` epochs the whole
+batch and one optimizer step (SPEC §2).  :func:`fit_population` trains several
+networks of the same shape together — a grid's runs, each with its own
+settings, optimizer state, curves and files — in one batched forward and
+backward per epoch; :func:`fit` is the population of one.  Every ``eval_every`` epochs the whole
 network is scored on the training and the test set with the error (2.16) — the
 curves stay in that error whatever the training cost — and each pattern's error
 is logged; every ``plot_every`` epochs a figure of outputs against targets.
@@ -31,6 +34,7 @@ from .checkpoint import CheckpointError, load_checkpoint, save_atomically
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
+from .functional import leaky_integrator
 from .network import LeakyRNN
 from .optim import DeltaBarDelta, Momentum
 from .plots import plot_outputs
@@ -71,7 +75,7 @@ class TrainConfig:
     dtype: str = "float64"
     device: str = "cpu"
     eval_every: int = 10
-    plot_every: int = 500
+    plot_every: int = 500  # 0: no figures
     checkpoint_every: int = 1000
     seconds: float = 10.0  # the biped task's pattern length
 
@@ -81,6 +85,12 @@ class TrainConfig:
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
         parse_dropout(self.dropout)
+
+    def shape_key(self) -> tuple:
+        """What runs must share to train in one population (one batched forward per epoch)."""
+        return (self.task, self.epochs, self.activation, self.hidden, self.dt, self.grad_threshold,
+                self.loss, self.dtype, self.device, self.eval_every, self.plot_every,
+                self.checkpoint_every, self.seconds)
 
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
@@ -150,14 +160,6 @@ def evaluation_masks(dropout) -> dict[str, torch.Tensor | None]:
     return {"": None}
 
 
-@torch.no_grad()
-def evaluate(network: LeakyRNN, inputs, targets, initial_outputs, dt: float, connectivity=None):
-    """Outputs (T, B, n_output) and the per-pattern errors (2.16) of the network."""
-    y0 = network.initial_state(inputs.shape[1], initial_outputs)
-    outputs, _ = network(inputs, y0, connectivity=connectivity)
-    return outputs, pattern_errors(outputs, targets, dt)
-
-
 class CurveFile:
     """``curves.csv``: one row per evaluation; on resume, rows past the checkpoint are dropped."""
 
@@ -184,120 +186,193 @@ def read_curves(path: Path) -> dict[str, list[float]]:
     return {key: [float(row[key]) for row in rows] for key in CurveFile.header}
 
 
-def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: bool = True,
-        resume: bool = False) -> dict:
-    """Train a network on ``task`` as ``config`` says; return the summary written to ``logdir``."""
-    logdir = Path(logdir)
-    logdir.mkdir(parents=True, exist_ok=True)
-    task = task.to(config.device, getattr(torch, config.dtype))
-    network = build_network(config, task)
-    optimizer = build_optimizer(config, network)
-    dropout = build_dropout(config, network)
-    objective = pattern_cross_entropies if config.loss == "xent" else pattern_errors
-    n_steps = task.train_inputs.shape[0]
-    train_y0 = network.initial_state(task.train_inputs.shape[1], task.train_initial_outputs)
-    masks = evaluation_masks(dropout)
+class Run:
+    """One network of a population: its settings, optimizer, dropout, files and best results."""
 
-    start_epoch, elapsed = 0, 0.0
-    best = {"train_error": math.inf, "train_epoch": None, "test_error": math.inf, "test_epoch": None,
-            "initial_error": None}
-    best_weights = {k: v.clone() for k, v in network.state_dict().items()}
-    if resume:
-        state = load_checkpoint(logdir / "checkpoint.pt", kind=config.task)
+    def __init__(self, config: TrainConfig, task: SequenceTask, logdir: Path, resume: bool):
+        self.config, self.logdir = config, Path(logdir)
+        self.logdir.mkdir(parents=True, exist_ok=True)
+        self.network = build_network(config, task)
+        self.optimizer = build_optimizer(config, self.network)
+        self.dropout = build_dropout(config, self.network)
+        self.evaluation_masks = evaluation_masks(self.dropout)
+        self.start_epoch, self.elapsed, self.diverged = 0, 0.0, False
+        self.best = {"train_error": math.inf, "train_epoch": None, "test_error": math.inf,
+                     "test_epoch": None, "initial_error": None}
+        self.best_weights = {k: v.clone() for k, v in self.network.state_dict().items()}
+        if resume:
+            self._load(config)
+        self.curves = CurveFile(self.logdir / "curves.csv", self.start_epoch if resume else None)
+        self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch if resume else None)
+        self.train_error = self.test_error = math.nan
+        self.epoch, self.stopped = self.start_epoch, self.diverged
+
+    def _load(self, config: TrainConfig) -> None:
+        path = self.logdir / "checkpoint.pt"
+        state = load_checkpoint(path, kind=config.task)
         if TrainConfig.from_dict(state["config"]) != config:
-            raise CheckpointError(f"checkpoint {logdir / 'checkpoint.pt'} was written with another "
-                                  f"configuration; resume with the same flags")
-        network.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        start_epoch, elapsed, best, best_weights = (state["epoch"], state["elapsed_s"], state["best"],
-                                                    state["best_model"])
-    curves = CurveFile(logdir / "curves.csv", start_epoch if resume else None)
-    writer = SummaryWriter(str(logdir), purge_step=start_epoch if resume else None)
+            raise CheckpointError(f"checkpoint {path} was written with another configuration; "
+                                  f"resume with the same flags")
+        self.network.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.start_epoch, self.elapsed = state["epoch"], state["elapsed_s"]
+        self.best, self.best_weights = state["best"], state["best_model"]
+        self.diverged = state["diverged"]
 
-    def save_checkpoint(epoch: int, seconds: float) -> None:
-        save_atomically({"config": asdict(config), "model": network.state_dict(),
-                         "optimizer": optimizer.state_dict(), "epoch": epoch, "elapsed_s": seconds,
-                         "best": best, "best_model": best_weights}, logdir / "checkpoint.pt")
+    def training_mask(self, epoch: int) -> torch.Tensor | None:
+        return None if self.dropout is None else self.dropout.training_mask(epoch).to(self.config.device)
 
-    train_error = test_error = math.nan
-    diverged = False
-    epoch = start_epoch
-    started = time.perf_counter() - elapsed
-    bar = tqdm(range(start_epoch, config.epochs), disable=not progress, desc=task.name,
-               unit="epoch", initial=start_epoch, total=config.epochs)
-    for epoch in bar:
-        connectivity = None if dropout is None else dropout.training_mask(epoch).to(config.device)
-
-        def closure():
-            optimizer.zero_grad(set_to_none=True)
-            outputs, _ = network(task.train_inputs, train_y0, connectivity=connectivity)
-            loss = objective(outputs, task.train_targets, task.dt).mean()
-            loss.backward()
+    def step(self, loss: torch.Tensor, connectivity, n_steps: int) -> None:
+        """Regularise and clip the gradient that ``loss.backward()`` left, then take one step."""
+        config, network = self.config, self.network
+        if config.l1 or config.l2:
             add_weight_penalty_grad_(network.W, config.l1, config.l2, n_steps)  # (3.16), (3.18)
-            if config.clip_norm is not None:
-                clip_parameter_grad_norm_(network.parameters(), config.clip_norm)
-            return loss
-
+        if config.clip_norm is not None:
+            clip_parameter_grad_norm_(network.parameters(), config.clip_norm)
         frozen = (contextlib.nullcontext() if connectivity is None
                   else keep_frozen(connectivity, network.W, network.tau))
         with frozen:
-            loss = optimizer.step(closure)  # τ is then projected to τ_min (3.9) by leakyrnn.tau_floor
-        loss = loss.item()
-        if best["initial_error"] is None:
-            best["initial_error"] = loss
-        if not (math.isfinite(loss) and loss <= config.divergence_factor * best["initial_error"]):
-            diverged = True
+            self.optimizer.step(lambda: loss)  # τ is then projected to τ_min (3.9) by leakyrnn.tau_floor
+
+    def check_divergence(self, loss: float, epoch: int) -> None:
+        """NaN/Inf, or an error above ``divergence_factor`` times the first one: stop this run."""
+        if self.best["initial_error"] is None:
+            self.best["initial_error"] = loss
+        if not (math.isfinite(loss) and loss <= self.config.divergence_factor * self.best["initial_error"]):
+            self.diverged = self.stopped = True
+            self.epoch = epoch  # the step of this epoch went wrong
+
+    def save_checkpoint(self, epoch: int, seconds: float) -> None:
+        save_atomically({"config": asdict(self.config), "model": self.network.state_dict(),
+                         "optimizer": self.optimizer.state_dict(), "epoch": epoch, "elapsed_s": seconds,
+                         "best": self.best, "best_model": self.best_weights, "diverged": self.diverged},
+                        self.logdir / "checkpoint.pt")
+
+    def record(self, done: int, loss: float, scores: dict, task: SequenceTask) -> None:
+        """Log an evaluation: curves, each pattern's error, the smallest τ, figures; track the best."""
+        self.train_error, self.test_error = (scores[s][1].mean().item() for s in ("train", "test"))
+        if not (math.isfinite(self.train_error) and math.isfinite(self.test_error)):
+            self.diverged = self.stopped = True
+            return
+        writer = self.writer
+        self.curves.append(done, self.train_error, self.test_error)
+        writer.add_scalar("loss/train_step", loss, done)  # the optimised cost, before the step
+        for name, (_, errors) in scores.items():
+            writer.add_scalar(f"error/{name}", errors.mean().item(), done)
+        writer.add_scalar("tau/min", self.network.tau[self.network.n_input:].min().item(), done)
+        for split, labels in (("train", task.train_labels), ("test", task.test_labels)):
+            for label, error in zip(labels, scores[split][1].tolist()):
+                writer.add_scalar(f"pattern_error/{split}/{label}", error, done)
+        if self.train_error < self.best["train_error"]:
+            self.best.update(train_error=self.train_error, train_epoch=done)
+            self.best_weights = {k: v.clone() for k, v in self.network.state_dict().items()}
+        if self.test_error < self.best["test_error"]:
+            self.best.update(test_error=self.test_error, test_epoch=done)
+        if self.config.plot_every and (done % self.config.plot_every == 0 or done == self.config.epochs):
+            for split, targets, labels in (("train", task.train_targets, task.train_labels),
+                                           ("test", task.test_targets, task.test_labels)):
+                figure = plot_outputs(scores[split][0], targets, labels, task.output_names, task.dt,
+                                      f"{task.name} {split}, epoch {done}")
+                writer.add_figure(f"outputs/{split}", figure, done)
+
+    def finish(self, wall_time: float, population_size: int) -> dict:
+        self.writer.close()
+        self.save_checkpoint(self.epoch, wall_time)  # its best_model holds the best weights, diverged or not
+        summary = {
+            "final_train_error": self.train_error, "final_test_error": self.test_error,
+            "best_train_error": self.best["train_error"], "best_train_epoch": self.best["train_epoch"],
+            "best_test_error": self.best["test_error"], "best_test_epoch": self.best["test_epoch"],
+            "epochs_run": self.epoch, "diverged": self.diverged, "wall_time_s": wall_time,
+            "seconds_per_epoch": wall_time / max(self.epoch, 1), "population_size": population_size,
+            "config": asdict(self.config),
+        }
+        (self.logdir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+
+
+def population_outputs(runs: list[Run], inputs, y0s, connectivities) -> torch.Tensor:
+    """The outputs (T, K, B, n_output) of K networks of one shape, in one batched call."""
+    networks = [run.network for run in runs]
+    weight = torch.stack([n.effective_weight(c) for n, c in zip(networks, connectivities)])
+    tau = torch.stack([n.effective_tau() for n in networks])
+    first = networks[0]
+    return leaky_integrator(weight, tau, inputs.unsqueeze(1).expand(-1, len(runs), -1, -1),
+                            torch.stack(y0s), first.dt, first.activation, first.grad_threshold,
+                            output_start=first.output_slice.start)
+
+
+@torch.no_grad()
+def population_scores(runs: list[Run], task: SequenceTask) -> list[dict]:
+    """Every run's outputs and per-pattern errors (2.16) on both sets, for each evaluation mask."""
+    scores = [{} for _ in runs]
+    for suffix in runs[0].evaluation_masks:
+        masks = [run.evaluation_masks[suffix] for run in runs]
+        for split, inputs, targets, initial in (
+                ("train", task.train_inputs, task.train_targets, task.train_initial_outputs),
+                ("test", task.test_inputs, task.test_targets, task.test_initial_outputs)):
+            y0s = [run.network.initial_state(inputs.shape[1], initial) for run in runs]
+            outputs = population_outputs(runs, inputs, y0s, masks)
+            for k, run_scores in enumerate(scores):
+                run_scores[split + suffix] = (outputs[:, k], pattern_errors(outputs[:, k], targets, task.dt))
+    return scores
+
+
+def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list[str | Path],
+                   progress: bool = True, resume: bool = False) -> list[dict]:
+    """Train one network per config on ``task``, together; return the summaries written to ``logdirs``.
+
+    The configs must agree on :meth:`TrainConfig.shape_key` (size, activation, dt, …);
+    learning constants, optimizers and their settings, regularisation, dropout and
+    seeds may differ.  Each run ends exactly as it would alone (to float64 round-off).
+    """
+    if len({config.shape_key() for config in configs}) != 1:
+        raise ValueError("runs trained as one population must share task, epochs, activation, hidden, "
+                         "dt, grad_threshold, loss, dtype, device and logging intervals")
+    config = configs[0]
+    task = task.to(config.device, getattr(torch, config.dtype))
+    runs = [Run(c, task, logdir, resume) for c, logdir in zip(configs, logdirs)]
+    objective = pattern_cross_entropies if config.loss == "xent" else pattern_errors
+    n_steps = task.train_inputs.shape[0]
+    start_epoch = min(run.start_epoch for run in runs)
+    started = time.perf_counter() - max(run.elapsed for run in runs)
+    bar = tqdm(range(start_epoch, config.epochs), disable=not progress, unit="epoch",
+               desc=task.name if len(runs) == 1 else f"{task.name} x{len(runs)}",
+               initial=start_epoch, total=config.epochs)
+    for epoch in bar:
+        active = [run for run in runs if not run.stopped and run.start_epoch <= epoch]
+        if not active:
             break
-
+        connectivities = [run.training_mask(epoch) for run in active]
+        y0s = [run.network.initial_state(task.train_inputs.shape[1], task.train_initial_outputs)
+               for run in active]
+        for run in active:
+            run.optimizer.zero_grad(set_to_none=True)
+        outputs = population_outputs(active, task.train_inputs, y0s, connectivities)
+        losses = objective(outputs, task.train_targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
+        losses.sum().backward()  # the networks share no parameter: one backward serves all
         done = epoch + 1
+        values = {}
+        for run, loss, connectivity in zip(active, losses, connectivities):
+            run.step(loss, connectivity, n_steps)
+            run.epoch = done
+            values[run] = loss.item()
+            run.check_divergence(values[run], epoch)
         if done % config.eval_every == 0 or done == config.epochs:
-            scores = {}
-            for suffix, mask in masks.items():
-                for split, inputs, targets, y0_outputs in (
-                        ("train", task.train_inputs, task.train_targets, task.train_initial_outputs),
-                        ("test", task.test_inputs, task.test_targets, task.test_initial_outputs)):
-                    scores[split + suffix] = evaluate(network, inputs, targets, y0_outputs, task.dt, mask)
-            train_error, test_error = (scores[s][1].mean().item() for s in ("train", "test"))
-            if not (math.isfinite(train_error) and math.isfinite(test_error)):
-                diverged = True
-                break
-            curves.append(done, train_error, test_error)
-            writer.add_scalar("loss/train_step", loss, done)  # the optimised cost, before the step
-            for name, (_, errors) in scores.items():
-                writer.add_scalar(f"error/{name}", errors.mean().item(), done)
-            writer.add_scalar("tau/min", network.tau[network.n_input:].min().item(), done)
-            for split, labels in (("train", task.train_labels), ("test", task.test_labels)):
-                for label, error in zip(labels, scores[split][1].tolist()):
-                    writer.add_scalar(f"pattern_error/{split}/{label}", error, done)
-            if train_error < best["train_error"]:
-                best.update(train_error=train_error, train_epoch=done)
-                best_weights = {k: v.clone() for k, v in network.state_dict().items()}
-            if test_error < best["test_error"]:
-                best.update(test_error=test_error, test_epoch=done)
-            if done % config.plot_every == 0 or done == config.epochs:
-                for split, targets, labels in (("train", task.train_targets, task.train_labels),
-                                               ("test", task.test_targets, task.test_labels)):
-                    figure = plot_outputs(scores[split][0], targets, labels, task.output_names,
-                                          task.dt, f"{task.name} {split}, epoch {done}")
-                    writer.add_figure(f"outputs/{split}", figure, done)
-            bar.set_postfix(train=f"{train_error:.4f}", test=f"{test_error:.4f}")
+            scored = [run for run in active if not run.stopped]
+            for run, scores in zip(scored, population_scores(scored, task) if scored else []):
+                run.record(done, values[run], scores, task)
+            if len(runs) == 1 and not runs[0].stopped:
+                bar.set_postfix(train=f"{runs[0].train_error:.4f}", test=f"{runs[0].test_error:.4f}")
         if done % config.checkpoint_every == 0:
-            writer.flush()
-            save_checkpoint(done, time.perf_counter() - started)
-    else:
-        epoch = config.epochs
+            for run in active:
+                if not run.stopped:
+                    run.writer.flush()
+                    run.save_checkpoint(done, time.perf_counter() - started)
     wall_time = time.perf_counter() - started
-    writer.close()
+    return [run.finish(wall_time, len(runs)) for run in runs]
 
-    save_checkpoint(epoch, wall_time)  # its best_model holds the best weights, diverged or not
-    epochs_run = epoch
-    summary = {
-        "final_train_error": train_error, "final_test_error": test_error,
-        "best_train_error": best["train_error"], "best_train_epoch": best["train_epoch"],
-        "best_test_error": best["test_error"], "best_test_epoch": best["test_epoch"],
-        "epochs_run": epochs_run, "diverged": diverged, "wall_time_s": wall_time,
-        "seconds_per_epoch": wall_time / max(epochs_run, 1),
-        "config": asdict(config),
-    }
-    (logdir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+
+def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: bool = True,
+        resume: bool = False) -> dict:
+    """Train a network on ``task`` as ``config`` says; return the summary written to ``logdir``."""
+    return fit_population([config], task, [logdir], progress, resume)[0]
