@@ -205,6 +205,7 @@ class Run:
         self.curves = CurveFile(self.logdir / "curves.csv", self.start_epoch if resume else None)
         self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch if resume else None)
         self.train_error = self.test_error = math.nan
+        self.final_errors: dict[str, float] = {}  # "train", "test" (and "test_upper_half", … for groups)
         self.epoch, self.stopped = self.start_epoch, self.diverged
 
     def _load(self, config: TrainConfig) -> None:
@@ -257,8 +258,9 @@ class Run:
         writer = self.writer
         self.curves.append(done, self.train_error, self.test_error)
         writer.add_scalar("loss/train_step", loss, done)  # the optimised cost, before the step
-        for name, (_, errors) in scores.items():
-            writer.add_scalar(f"error/{name}", errors.mean().item(), done)
+        self.final_errors = {name: errors.mean().item() for name, (_, errors) in scores.items()}
+        for name, error in self.final_errors.items():
+            writer.add_scalar(f"error/{name}", error, done)
         writer.add_scalar("tau/min", self.network.tau[self.network.n_input:].min().item(), done)
         for split, labels in (("train", task.train_labels), ("test", task.test_labels)):
             for label, error in zip(labels, scores[split][1].tolist()):
@@ -284,6 +286,7 @@ class Run:
             "best_test_error": self.best["test_error"], "best_test_epoch": self.best["test_epoch"],
             "epochs_run": self.epoch, "diverged": self.diverged, "wall_time_s": wall_time,
             "seconds_per_epoch": wall_time / max(self.epoch, 1), "population_size": population_size,
+            "final_errors": self.final_errors,
             "config": asdict(self.config),
         }
         (self.logdir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

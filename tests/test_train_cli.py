@@ -83,3 +83,12 @@ def test_every_technique_runs_from_the_command_line(tmp_path, flags):
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["epochs_run"] == 6 and math.isfinite(summary["best_train_error"])
     assert summary["config"]["epochs"] == 6
+
+
+def test_group_dropout_reports_each_half_and_both(tmp_path):
+    assert train.main(["--epochs", "4", "--eval-every", "2", "--lr", "0.3", "--dropout", "groups",
+                       "--logdir", str(tmp_path / "run"), "--no-progress"]) == 0
+    errors = json.loads((tmp_path / "run" / "summary.json").read_text())["final_errors"]
+    assert set(errors) == {"train", "test", "train_upper_half", "test_upper_half",
+                           "train_lower_half", "test_lower_half"}
+    assert errors["test_upper_half"] != errors["test_lower_half"]
