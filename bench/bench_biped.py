@@ -6,11 +6,14 @@ batch (and of all walkers together), then the wall time of 16 walkers × 10 s, t
 """
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
 
-from biped.simulate import simulate_walkers
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from biped.simulate import simulate_walkers  # noqa: E402
 
 
 def median_wall(u0, seconds, backend, repeats):
