@@ -52,22 +52,23 @@ def plot_postures(hip, angles, record_hz: float, labels, path, every: float = 0.
 
 
 def plot_angles(time, actual, labels, path, reference=None, cpg=None) -> None:
-    """θ1..θ4 over time, one column per walker: actual, and if given the reference and the CPG's."""
+    """θ1..θ4 over time, one row per walker: actual, and if given the reference and the CPG's."""
     time, actual = np.asarray(time), np.asarray(actual)
     batch = actual.shape[1]
-    figure, axes = plt.subplots(4, batch, figsize=(5 * batch, 9), sharex=True, squeeze=False)
+    figure, axes = plt.subplots(batch, 4, figsize=(18, 2.4 * batch + 0.6), sharex=True, squeeze=False)
     for b, label in enumerate(labels):
         for i, name in enumerate(ANGLE_NAMES):
-            ax = axes[i, b]
+            ax = axes[b, i]
             if cpg is not None:
                 ax.plot(time, np.asarray(cpg)[:, b, i], color="0.6", linewidth=1.5, label="CPG")
             if reference is not None:
                 ax.plot(time, np.asarray(reference)[:, b, i], "--", color="tab:green", linewidth=1,
                         label="reference")
             ax.plot(time, actual[:, b, i], color="tab:purple", linewidth=0.8, label="actual")
-            ax.set_ylabel(f"{name} (rad)", fontsize=8)
-        axes[0, b].set_title(label)
-        axes[-1, b].set_xlabel("t (s)")
+            ax.set_title(f"{label}: {name}", fontsize=8)
+        axes[b, 0].set_ylabel("rad")
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
     axes[0, 0].legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=100)
