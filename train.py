@@ -91,7 +91,7 @@ HELP = {
 
 def parse_args(argv=None) -> argparse.Namespace:
     defaults = TrainConfig()
-    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=TASKS, default=defaults.task)
     parser.add_argument("--epochs", type=positive_int, default=defaults.epochs)
     for name, parse in GRID_FLAGS.items():

@@ -18,7 +18,7 @@ def number(kind, low=0.0, low_inclusive=False, high=math.inf, none_words=()):
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected {'an' if kind is int else 'a'} {kind.__name__}, got {text!r}") from None
         inside = (value >= low if low_inclusive else value > low) and value < high
         if not (math.isfinite(value) and inside):
             allowed = f"a finite number in {interval}" + (f" or {'/'.join(none_words)}" if none_words else "")

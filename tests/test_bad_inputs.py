@@ -22,7 +22,7 @@ from leakyrnn.optim import DeltaBarDelta, Momentum  # noqa: E402
 TRAIN_CASES = [
     (["--epochs", "0"], "--epochs: must be a finite number in (0, inf)"),
     (["--epochs", "-5"], "--epochs: must be"),
-    (["--epochs", "ten"], "--epochs: expected a int"),
+    (["--epochs", "ten"], "--epochs: expected an int"),
     (["--lr", "0"], "--lr: must be a finite number in (0, inf)"),
     (["--lr", "nan"], "--lr: must be"),
     (["--lr", "1,,3"], "malformed list '1,,3'"),
