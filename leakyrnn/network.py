@@ -100,10 +100,6 @@ class LeakyRNN(nn.Module):
     def output_slice(self) -> slice:
         return slice(self.n_input + self.n_hidden, self.n_neurons)
 
-    @property
-    def hidden_slice(self) -> slice:
-        return slice(self.n_input, self.n_input + self.n_hidden)
-
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
         """W uniform in ±init_range with zero input rows; every τ = tau_init."""
         with torch.no_grad():

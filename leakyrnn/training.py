@@ -33,8 +33,8 @@ from tqdm import tqdm
 from .checkpoint import CheckpointError, load_checkpoint, save_atomically
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
-from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
 from .functional import leaky_integrator
+from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
 from .network import LeakyRNN
 from .optim import DeltaBarDelta, Momentum
 from .plots import plot_outputs

@@ -136,16 +136,21 @@ def test_fused_backward_without_saved_sigmoid():
         _assert_close(actual, wanted)
 
 
-@pytest.mark.parametrize("name,scale", ACTIVATIONS)
-def test_matches_plain_autograd(name, scale):
-    activation = _activation(name, scale)
-    weight, tau, inputs, y0, dt, grad_states = _problem(6, steps=25, batch=3, n=6, n_input=2)
+def _assert_matches_plain_autograd(weight, tau, inputs, y0, dt, activation, grad_states):
+    """States, final state and gradients of leaky_integrator equal autograd through the loop."""
     fused = _gradients(weight, tau, inputs, y0, dt, activation, None, grad_states)
     leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
     states = leaky_integrator_autograd(*leaves, dt, activation)
     grads = torch.autograd.grad(states, leaves, grad_states)
     for actual, wanted in zip(fused, [states.detach(), states[-1].detach(), *grads]):
         _assert_close(actual, wanted, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name,scale", ACTIVATIONS)
+def test_matches_plain_autograd(name, scale):
+    activation = _activation(name, scale)
+    weight, tau, inputs, y0, dt, grad_states = _problem(6, steps=25, batch=3, n=6, n_input=2)
+    _assert_matches_plain_autograd(weight, tau, inputs, y0, dt, activation, grad_states)
 
 
 @pytest.mark.parametrize("name,scale", [("sigmoid", None), ("scaled_sigmoid", 3.0),
@@ -173,12 +178,7 @@ def test_custom_activation_falls_back():
     assert isinstance(activation, Activation) and activation.name is None
     weight, tau, inputs, y0, dt, grad_states = _problem(8, steps=20, batch=3, n=5, n_input=2)
     assert not kernels.supports(weight, activation)
-    fused = _gradients(weight, tau, inputs, y0, dt, activation, None, grad_states)
-    leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
-    states = leaky_integrator_autograd(*leaves, dt, activation)
-    grads = torch.autograd.grad(states, leaves, grad_states)
-    for actual, wanted in zip(fused, [states.detach(), states[-1].detach(), *grads]):
-        _assert_close(actual, wanted, rtol=1e-12)
+    _assert_matches_plain_autograd(weight, tau, inputs, y0, dt, activation, grad_states)
 
     def run(weight, tau):
         return leaky_integrator(weight, tau, inputs[:5], y0, dt, activation)
