@@ -28,6 +28,7 @@ cuDNN nn.RNN, float32, and a float64 gradcheck of leaky_integrator on CUDA.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import platform
 import statistics
@@ -131,7 +132,10 @@ def measure(variants, repeats, synchronize=None, min_time=0.02):
     """Median seconds per call of every variant; the variants take turns within each repeat.
 
     A fast variant runs several calls per repeat (until ``min_time``) so the timer and
-    scheduler noise stay small against it.
+    scheduler noise stay small against it, after one untimed call that warms the caches
+    and the heap for it (the previous variant leaves them cold).  The cyclic garbage collector is off while
+    the clock runs, as in ``timeit``: a full collection (~0.2 s with torch and numba
+    loaded) would otherwise land on whichever variant happens to trigger it.
     """
     calls = {}
     for name, function in variants.items():  # warm-up (compiles the kernels), and sizing
@@ -143,15 +147,27 @@ def measure(variants, repeats, synchronize=None, min_time=0.02):
         elapsed = time.perf_counter() - start
         calls[name] = max(1, min(20, int(min_time / max(elapsed, 1e-9))))
     samples = {name: [] for name in variants}
+    gc.collect()
+    gc.disable()
+    try:
+        _take_turns(variants, calls, repeats, synchronize, samples)
+    finally:
+        gc.enable()
+    return {name: statistics.median(values) for name, values in samples.items()}
+
+
+def _take_turns(variants, calls, repeats, synchronize, samples):
     for _ in range(repeats):
         for name, function in variants.items():
+            function()  # untimed: the caches and the heap are this variant's, not the previous one's
+            if synchronize:
+                synchronize()
             start = time.perf_counter()
             for _ in range(calls[name]):
                 function()
             if synchronize:
                 synchronize()
             samples[name].append((time.perf_counter() - start) / calls[name])
-    return {name: statistics.median(values) for name, values in samples.items()}
 
 
 def cpu_section(args):

@@ -36,11 +36,13 @@ threading threshold at the thesis's sizes.
 - A backward that has to build a graph (``create_graph=True``) is left to the torch
   code, as are tensors of mixed dtypes or devices.
 
-No fastmath: IEEE arithmetic, in the torch loops' order except inside the BLAS
-products and the sums (where torch's own order is its BLAS's too).  The sigmoid uses
-an exp of our own (Cody-Waite reduction and a degree-13 Taylor polynomial, within
-~1 ulp of the C library's, but vectorisable).  float64 results agree with the torch
-loops to ~1e-15 relative.
+IEEE arithmetic, in the torch loops' order except inside the BLAS products and the
+sums (where torch's own order is its BLAS's too), with one liberty: fastmath's
+``contract`` flag lets LLVM fuse a multiply and an add into one FMA (one rounding
+instead of two; it takes a third off the exp below).  No reassociation, no
+assumptions about NaN or infinity.  The sigmoid uses an exp of our own (Cody-Waite
+reduction and a degree-13 Taylor polynomial, within 1 ulp of the exact value, but
+vectorisable).  float64 results agree with the torch loops to ~1e-15 relative.
 """
 
 from __future__ import annotations
@@ -248,40 +250,32 @@ def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, si
     bits = np.empty((2, size), dtype=np.int64)
     a_flat = _tile(a, batch, states.dtype)
     external = np.zeros(size, dtype=states.dtype)  # I(k) on the input neurons, 0 elsewhere
+    states_flat = states.reshape((steps + 1, size))
+    sigmoid_flat = sigmoid.reshape((sigmoid.shape[0], size))
+    pre_flat = pre_activations.reshape((pre_activations.shape[0], size))
     for k in range(steps):
-        y = states[k].reshape(size)
-        x = pre_activations[k if store_pre else 0]
-        np.dot(states[k], weight_t, x)  # x(k) = y(k) Wᵀ, one BLAS call
-        x_flat = x.reshape(size)
+        row = k if store_pre else 0
+        np.dot(states[k], weight_t, pre_activations[row])  # x(k) = y(k) Wᵀ, one BLAS call
         for b in range(batch):
             for i in range(n_input):
                 external[b * n + i] = inputs[k, b, i]
-        y_next = states[k + 1].reshape(size)
         if store_sigmoid:
-            s_out = sigmoid[k].reshape(size)
-            _exp_neg(x_flat, drive, bits)
+            _exp_neg(pre_flat[row], drive, bits)
             for m in range(size):
                 s = 1.0 / (1.0 + drive[m])
-                s_out[m] = s
-                d = scale * s + external[m]  # + 0.0 is exact off the input neurons
-                am = a_flat[m]
-                ym = y[m]
-                diff = d - ym
-                if abs(am) < 0.5:  # torch.lerp's two-sided formula
-                    y_next[m] = ym + am * diff
-                else:
-                    y_next[m] = d - diff * (1.0 - am)
+                sigmoid_flat[k, m] = s
+                drive[m] = scale * s
         else:
-            _sigma(x_flat, drive, drive, code, scale, bits, False)
-            for m in range(size):
-                d = drive[m] + external[m]
-                am = a_flat[m]
-                ym = y[m]
-                diff = d - ym
-                if abs(am) < 0.5:
-                    y_next[m] = ym + am * diff
-                else:
-                    y_next[m] = d - diff * (1.0 - am)
+            _sigma(pre_flat[row], drive, drive, code, scale, bits, False)
+        for m in range(size):
+            d = drive[m] + external[m]  # + 0.0 is exact off the input neurons
+            am = a_flat[m]
+            ym = states_flat[k, m]
+            diff = d - ym
+            if abs(am) < 0.5:  # torch.lerp's two-sided formula
+                states_flat[k + 1, m] = ym + am * diff
+            else:
+                states_flat[k + 1, m] = d - diff * (1.0 - am)
 
 
 def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
@@ -409,7 +403,7 @@ def _compile_lazily():
     import numba
     import scipy.linalg.cython_blas  # noqa: F401  (numba's np.dot calls this BLAS)
 
-    options = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
+    options = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
     module = globals()
     for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile", "_forward_network",
                  "_backward_network"):

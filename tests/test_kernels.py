@@ -241,6 +241,20 @@ def test_extreme_pre_activations():
     assert torch.isnan(states[1, 0, 0]).any() and not torch.isnan(states[1, 0, 1]).any()
 
 
+def test_exp_within_one_and_a_half_ulp_of_numpy():
+    """The kernels' vectorisable exp (FMA-contracted) over its whole range, subnormals included."""
+    import numpy as np
+
+    kernels._kernels()
+    generator = np.random.default_rng(0)
+    x = np.concatenate([generator.standard_normal(20000) * 5, generator.uniform(-709, 745, 20000),
+                        np.linspace(-0.7, 0.7, 2001), [-709.7, 745.0, 744.4, 708.3]])
+    out = np.empty_like(x)
+    kernels._exp_neg(x, out, np.empty((2, x.size), dtype=np.int64))
+    expected = np.exp(-x)
+    assert np.all(np.abs(out - expected) <= 1.5 * np.spacing(expected))
+
+
 def test_import_does_not_compile():
     code = "import sys, leakyrnn; print('numba' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
