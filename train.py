@@ -105,6 +105,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--tau-init", type=positive_float, default=defaults.tau_init)
     parser.add_argument("--init-range", type=positive_float, default=defaults.init_range,
                         help="initial W uniform in ±this")
+    parser.add_argument("--segment-length", type=positive_int, default=None,
+                        help="keep the trajectory only every this many steps and recompute it in the "
+                             "backward: the same gradients in less memory (default: keep every step)")
     parser.add_argument("--divergence-factor", type=number(float, 1), default=defaults.divergence_factor,
                         help="a run whose error exceeds this times its first error has diverged")
     parser.add_argument("--dtype", choices=["float64", "float32"], default=defaults.dtype)

@@ -71,12 +71,14 @@ def euler_forward(weight, a, inputs, y0, activation):
     return states, pre_activations
 
 
-def adjoint_recursion(weight, a, a_sigma_prime, grad_outputs, grad_final, output_start, threshold):
+def adjoint_recursion(weight, a, a_sigma_prime, grad_outputs, grad_final, output_start, threshold,
+                      normalise_initial=True):
     """Run (2.19) backwards for K networks; return z(0) (K, B, N) and δ(0..T-1), z(1..T) as (T, K, B, N).
 
     ``a_sigma_prime[k]`` is a ⊙ σ'(x(k)) (T, K, B, N).  The direct errors: ``grad_outputs[k]``
     (T, K, B, N - output_start) is e(k+1) on the neurons ``output_start:``, and ``grad_final``
-    (K, B, N) adds to e(T); either may be None (no error).
+    (K, B, N) adds to e(T); either may be None (no error).  With ``normalise_initial`` false,
+    z(0) is returned before (4.9) (a segment's start, whose own errors come from the caller).
     """
     steps = a_sigma_prime.shape[0]
     deltas = torch.empty_like(a_sigma_prime)
@@ -91,7 +93,7 @@ def adjoint_recursion(weight, a, a_sigma_prime, grad_outputs, grad_final, output
         adjoints[k] = z
         torch.mul(z, a_sigma_prime[k], out=deltas[k])
         z = torch.baddbmm(one_minus_a * z, deltas[k], weight)
-    if threshold is not None:
+    if threshold is not None and normalise_initial:
         _normalise_error_gradient_(z, threshold)
     return z, deltas, adjoints
 
@@ -114,17 +116,11 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
         if ctx.single:  # the case K = 1
             weight, tau, y0 = weight.unsqueeze(0), tau.unsqueeze(0), y0.unsqueeze(0)
             inputs = inputs.unsqueeze(1)
-        a = dt / tau
-        # The compiled loop where it can run; it also keeps what the fused backward reuses.
-        result = kernels.bptt_forward(weight, a, inputs, y0, activation)
-        use_kernel = result is not None
-        if use_kernel:
-            states, pre_activations, ctx.kernel_saved = result
-        else:
-            states, pre_activations = euler_forward(weight, a, inputs, y0, activation)
+        states, pre_activations, ctx.kernel_saved, ctx.use_kernel = trajectories(
+            weight, dt / tau, inputs, y0, activation)
         ctx.save_for_backward(weight, tau, inputs, states, pre_activations)
         ctx.dt, ctx.activation, ctx.grad_threshold = dt, activation, grad_threshold
-        ctx.output_start, ctx.use_kernel = output_start, use_kernel
+        ctx.output_start = output_start
         ctx.set_materialize_grads(False)  # an unused output's gradient stays None
         outputs, final = states[1:, ..., output_start:], states[-1]
         if ctx.single:
@@ -137,34 +133,52 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
         if ctx.single:
             grad_outputs = None if grad_outputs is None else grad_outputs.unsqueeze(1)
             grad_final = None if grad_final is None else grad_final.unsqueeze(0)
-        grads = _backward(ctx, weight, tau, inputs, states, pre_activations, grad_outputs, grad_final)
+        grads = adjoint_gradients(weight, tau, inputs, states, pre_activations, ctx.kernel_saved,
+                                  ctx.use_kernel, grad_outputs, grad_final, ctx.output_start, ctx.dt,
+                                  ctx.activation, ctx.grad_threshold)
         if ctx.single:
             grads = [g.squeeze(dim) for g, dim in zip(grads, (0, 0, 1, 0))]
         return (*grads, None, None, None, None)
 
 
-def _backward(ctx, weight, tau, inputs, states, pre_activations, grad_outputs, grad_final):
-    """(∂L/∂W, ∂L/∂τ, ∂L/∂I, ∂L/∂y(0)) of K networks by (2.19)-(2.21)."""
-    activation, threshold, output_start = ctx.activation, ctx.grad_threshold, ctx.output_start
-    if ctx.use_kernel:  # the same numbers in one compiled pass (σ, σ' inside the loop)
-        grads = kernels.bptt_backward(weight, tau, inputs, states, pre_activations, ctx.kernel_saved,
-                                      grad_outputs, grad_final, output_start, ctx.dt, activation,
-                                      threshold)
+def trajectories(weight, a, inputs, y0, activation):
+    """y(0..T) of K networks and what :func:`adjoint_gradients` reuses.
+
+    Returns ``(states, pre_activations, saved, use_kernel)``: the compiled loop's where it
+    can run (``saved``: s(x) of a sigmoid, see :func:`leakyrnn.kernels.bptt_forward`), else
+    the torch loop's (``saved`` None).
+    """
+    result = kernels.bptt_forward(weight, a, inputs, y0, activation)
+    if result is not None:
+        return (*result, True)
+    return (*euler_forward(weight, a, inputs, y0, activation), None, False)
+
+
+def adjoint_gradients(weight, tau, inputs, states, pre_activations, saved, use_kernel, grad_outputs,
+                      grad_final, output_start, dt, activation, threshold, normalise_initial=True):
+    """(∂L/∂W, ∂L/∂τ, ∂L/∂I, ∂L/∂y(0)) of K networks by (2.19)-(2.21), from :func:`trajectories`.
+
+    ``normalise_initial``: see :func:`adjoint_recursion`.
+    """
+    if use_kernel:  # the same numbers in one compiled pass (σ, σ' inside the loop)
+        grads = kernels.bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_outputs,
+                                      grad_final, output_start, dt, activation, threshold,
+                                      normalise_initial)
         if grads is not None:
             return grads
-    a = ctx.dt / tau
+    a = dt / tau
     previous_states = states[:-1]
     if pre_activations is None:  # the kernels kept s(x) of a sigmoid instead of x
         pre_activations = previous_states @ weight.transpose(1, 2)
     a_sigma_prime = a.unsqueeze(-2) * activation.derivative(pre_activations)
     z0, deltas, adjoints = adjoint_recursion(weight, a, a_sigma_prime, grad_outputs, grad_final,
-                                             output_start, threshold)
+                                             output_start, threshold, normalise_initial)
     grad_weight = torch.einsum("tkbi,tkbj->kij", deltas, previous_states)  # (2.20)
     drive = activation.function(pre_activations)
     n_input = inputs.shape[-1]
     drive[..., :n_input] += inputs
     grad_a = (adjoints * (drive - previous_states)).sum(dim=(0, 2))
-    grad_tau = -grad_a * ctx.dt / tau**2  # (2.21)
+    grad_tau = -grad_a * dt / tau**2  # (2.21)
     grad_inputs = a[:, :n_input].unsqueeze(-2) * adjoints[..., :n_input]
     return grad_weight, grad_tau, grad_inputs, z0
 
@@ -186,7 +200,7 @@ def _check_shapes(weight, tau, inputs, y0, output_start):
 
 
 def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_threshold=None, *,
-                     output_start=0, return_final=False):
+                     output_start=0, return_final=False, segment_length=None):
     """States of the network (2.11)-(2.14) after every step, differentiable by the exact adjoint.
 
     Returns y(1..T) of the neurons ``output_start:`` — (T, B, N - output_start), or
@@ -195,12 +209,25 @@ def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_t
     ``(outputs, final_state)``, final_state y(T) of every neuron ((B, N) or (K, B, N)).
     ``grad_threshold`` is the error-gradient normalisation (4.9), per pattern and network
     (None or ∞: off).  See :class:`LeakyIntegratorBPTT`.
+
+    ``segment_length`` S: keep the trajectory only every S steps and recompute it segment
+    by segment in the backward (:mod:`leakyrnn.segments`): the same gradients for one
+    more forward pass, with memory O(T/S + S) instead of O(T) states.  None: keep it all.
     """
     if grad_threshold is not None and not (grad_threshold > 0 and not math.isnan(grad_threshold)):
         raise ValueError(f"grad_threshold must be positive or None, got {grad_threshold}")
     if grad_threshold == math.inf:
         grad_threshold = None
+    if segment_length is not None and (isinstance(segment_length, bool) or not isinstance(segment_length, int)
+                                       or segment_length < 1):
+        raise ValueError(f"segment_length must be a positive integer or None, got {segment_length!r}")
     _check_shapes(weight, tau, inputs, y0, output_start)
-    outputs, final = LeakyIntegratorBPTT.apply(weight, tau, inputs, y0, float(dt), activation,
-                                               grad_threshold, output_start)
+    if segment_length is not None and segment_length < inputs.shape[0]:
+        from .segments import segmented_leaky_integrator  # it builds on this module
+
+        outputs, final = segmented_leaky_integrator(weight, tau, inputs, y0, float(dt), activation,
+                                                    grad_threshold, output_start, segment_length)
+    else:
+        outputs, final = LeakyIntegratorBPTT.apply(weight, tau, inputs, y0, float(dt), activation,
+                                                   grad_threshold, output_start)
     return (outputs, final) if return_final else outputs

@@ -288,10 +288,11 @@ def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmo
 
 def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid, have_sigmoid,
                       grad_outputs, have_outputs, output_start, code, scale, threshold,
-                      use_threshold, chunk, z, grad_weight, grad_tau, grad_inputs):
+                      use_threshold, normalise_initial, chunk, z, grad_weight, grad_tau, grad_inputs):
     """The whole adjoint pass (2.19)-(2.21) of one network, a = dt / τ.
 
-    z holds ∂L/∂y(T) from the final state on entry and z(0) on exit; with
+    z holds ∂L/∂y(T) from the final state on entry and z(0) on exit (before (4.9) unless
+    ``normalise_initial``); with
     ``have_outputs``, ``grad_outputs[k]`` is e(k+1) on the neurons ``output_start:``.
     Fills ∂L/∂W = Σ_k δ(k) y(k)ᵀ (BLAS, over blocks of ``chunk`` steps whose δ stay
     in cache), ∂L/∂I(k) = a ⊙ z(k+1), and ∂L/∂τ = -∂L/∂a · dt / τ² with
@@ -361,7 +362,7 @@ def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid,
             for i in range(n):
                 for j in range(n):
                     grad_weight[i, j] += block_weight[i, j]
-    if use_threshold:
+    if use_threshold and normalise_initial:
         _normalise_rows(z, threshold)
     for i in range(n):  # (2.21)
         grad_a = 0.0
@@ -372,13 +373,13 @@ def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid,
 
 def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, have_sigmoid,
                    grad_outputs, have_outputs, output_start, code, scale, threshold,
-                   use_threshold, chunk, z, grad_weight, grad_tau, grad_inputs):
+                   use_threshold, normalise_initial, chunk, z, grad_weight, grad_tau, grad_inputs):
     """K networks, one after the other (each exactly as it would run alone)."""
     for j in range(weight.shape[0]):
         _backward_network(weight[j], tau[j], dt, inputs[:, j], states[j], pre_activations[j],
                           sigmoid[j], have_sigmoid, grad_outputs[:, j], have_outputs, output_start,
-                          code, scale, threshold, use_threshold, chunk, z[j], grad_weight[j],
-                          grad_tau[j], grad_inputs[:, j])
+                          code, scale, threshold, use_threshold, normalise_initial, chunk, z[j],
+                          grad_weight[j], grad_tau[j], grad_inputs[:, j])
 
 
 def _kernels():
@@ -558,13 +559,14 @@ _BLOCK_MNK = 200_000
 
 
 def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_outputs, grad_final,
-                  output_start, dt, activation, threshold):
+                  output_start, dt, activation, threshold, normalise_initial=True):
     """The whole backward of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` in one kernel pass.
 
     K networks: ``weight`` (K, N, N), ``tau`` (K, N), ``inputs`` (T, K, B, n_input), and
     ``states``, ``pre_activations``, ``saved`` as :func:`bptt_forward` returned them.
     ``grad_outputs`` (T, K, B, N - output_start) is ∂L/∂y(1..T) of the neurons
-    ``output_start:``, ``grad_final`` (K, B, N) is ∂L/∂y(T); either may be None.  Returns
+    ``output_start:``, ``grad_final`` (K, B, N) is ∂L/∂y(T); either may be None.  With
+    ``normalise_initial`` false, grad_y0 is z(0) before (4.9).  Returns
     ``(grad_weight, grad_tau, grad_inputs, grad_y0)``, equal to what the generic backward
     computes, or None when the kernels cannot take the call (then the caller runs the
     generic backward).
@@ -599,7 +601,8 @@ def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_outp
                 _kernel_layout(saved) if have_saved else pre_activations, have_saved,
                 _array(inputs if grad_outputs is None else grad_outputs), grad_outputs is not None,
                 output_start, _CODES[activation.name], float(activation.scale),
-                0.0 if threshold is None else float(threshold), threshold is not None, chunk,
+                0.0 if threshold is None else float(threshold), threshold is not None,
+                bool(normalise_initial), chunk,
                 z.numpy(), grad_weight.numpy(), grad_tau.numpy(), grad_inputs.numpy()):
         return None
     return grad_weight, grad_tau, grad_inputs, z

@@ -48,6 +48,9 @@ class LeakyRNN(nn.Module):
         tau_init: the initial time constant of every neuron.
         tau_min: the floor τ is projected to after every optimizer step (3.9).
         grad_threshold: error-gradient normalisation (4.9) in the backward; None = off.
+        segment_length: keep the trajectory only every this many steps and recompute it
+            in the backward (:mod:`leakyrnn.segments`): the same gradients in memory
+            O(T/S + S) instead of O(T), for one more forward pass.  None = keep every step.
         batch_first: inputs and outputs are (B, T, F) instead of (T, B, F).
         init_range: W starts uniform in ±init_range (input rows zero).
         generator: the ``torch.Generator`` that draws the initial W (reproducible runs).
@@ -60,7 +63,7 @@ class LeakyRNN(nn.Module):
     def __init__(self, n_input: int, n_hidden: int, n_output: int, *, dt: float,
                  activation: str | Activation | tuple = "sigmoid", tau_init: float = 1.0,
                  tau_min: float = 0.05, grad_threshold: float | None = None,
-                 batch_first: bool = False, init_range: float = 0.1,
+                 segment_length: int | None = None, batch_first: bool = False, init_range: float = 0.1,
                  generator: torch.Generator | None = None, device=None, dtype=None):
         super().__init__()
         _check_count("n_input", n_input, 0)
@@ -72,6 +75,8 @@ class LeakyRNN(nn.Module):
         if grad_threshold == math.inf:
             grad_threshold = None  # "off", as in the thesis's tables
         _check_positive("grad_threshold", grad_threshold, allow_none=True)
+        if segment_length is not None:
+            _check_count("segment_length", segment_length, 1)
         _check_positive("init_range", init_range)
         if tau_init < tau_min:
             raise ValueError(f"tau_init ({tau_init}) must be >= tau_min ({tau_min})")
@@ -80,6 +85,7 @@ class LeakyRNN(nn.Module):
         self.activation = get_activation(activation)
         self.tau_init, self.tau_min = float(tau_init), float(tau_min)
         self.grad_threshold = grad_threshold
+        self.segment_length = segment_length
         self.batch_first = batch_first
         self.init_range = float(init_range)
         n = self.n_neurons
@@ -175,7 +181,8 @@ class LeakyRNN(nn.Module):
         y0 = self._check_y0(y0, time_major.shape[1], unbatched)
         after_steps, final = leaky_integrator(
             self.effective_weight(connectivity), self.effective_tau(), time_major, y0, self.dt,
-            self.activation, self.grad_threshold, output_start=output_start, return_final=True)
+            self.activation, self.grad_threshold, output_start=output_start, return_final=True,
+            segment_length=self.segment_length)
         return after_steps, final, y0, unbatched
 
     def _caller_layout(self, time_major: torch.Tensor, unbatched: bool) -> torch.Tensor:
@@ -205,6 +212,8 @@ class LeakyRNN(nn.Module):
                 f"activation={self.activation!r}, tau_init={self.tau_init:g}, tau_min={self.tau_min:g}")
         if self.grad_threshold is not None:
             text += f", grad_threshold={self.grad_threshold:g}"
+        if self.segment_length is not None:
+            text += f", segment_length={self.segment_length}"
         if self.batch_first:
             text += ", batch_first=True"
         return text

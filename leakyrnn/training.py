@@ -69,6 +69,7 @@ class TrainConfig:
     tau_init: float = 1.0
     tau_min: float = 0.05
     grad_threshold: float | None = None
+    segment_length: int | None = None  # keep the trajectory every this many steps (leakyrnn.segments)
     init_range: float = 0.1
     divergence_factor: float = 10.0
     seed: int = 0
@@ -89,7 +90,7 @@ class TrainConfig:
     def shape_key(self) -> tuple:
         """What runs must share to train in one population (one batched forward per epoch)."""
         return (self.task, self.epochs, self.activation, self.hidden, self.dt, self.grad_threshold,
-                self.loss, self.dtype, self.device, self.eval_every, self.plot_every,
+                self.segment_length, self.loss, self.dtype, self.device, self.eval_every, self.plot_every,
                 self.checkpoint_every, self.seconds)
 
     @classmethod
@@ -118,6 +119,7 @@ def build_network(config: TrainConfig, task: SequenceTask) -> LeakyRNN:
     network = LeakyRNN(task.n_input, config.hidden, task.n_output, dt=config.dt,
                        activation=config.activation, tau_init=config.tau_init,
                        tau_min=config.tau_min, grad_threshold=config.grad_threshold,
+                       segment_length=config.segment_length,
                        init_range=config.init_range, generator=generator,
                        dtype=getattr(torch, config.dtype))
     if config.loss == "xent":
@@ -301,7 +303,7 @@ def population_outputs(runs: list[Run], inputs, y0s, connectivities) -> torch.Te
     first = networks[0]
     return leaky_integrator(weight, tau, inputs.unsqueeze(1).expand(-1, len(runs), -1, -1),
                             torch.stack(y0s), first.dt, first.activation, first.grad_threshold,
-                            output_start=first.output_slice.start)
+                            output_start=first.output_slice.start, segment_length=first.segment_length)
 
 
 @torch.no_grad()
@@ -330,7 +332,7 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
     """
     if len({config.shape_key() for config in configs}) != 1:
         raise ValueError("runs trained as one population must share task, epochs, activation, hidden, "
-                         "dt, grad_threshold, loss, dtype, device and logging intervals")
+                         "dt, grad_threshold, segment_length, loss, dtype, device and logging intervals")
     config = configs[0]
     task = task.to(config.device, getattr(torch, config.dtype))
     runs = [Run(c, task, logdir, resume) for c, logdir in zip(configs, logdirs)]

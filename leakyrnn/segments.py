@@ -1,0 +1,82 @@
+"""Segment checkpointing: exact BPTT over long sequences in O(T/S + S) stored states.
+
+:class:`~leakyrnn.functional.LeakyIntegratorBPTT` keeps y(k) (and x(k) or s(x(k))) of
+every step for the adjoint pass (2.19)-(2.21): 2 (T+1) B N numbers per network.  Here
+the forward keeps only y at the start of each segment of S steps (plus the outputs the
+caller asked for), and the backward walks the segments from the last to the first:
+it runs the segment forward again from its stored start, then the segment's adjoint
+with z at the segment's end handed over from the later segment.  One more forward pass
+in all, for memory that no longer grows with T·N.
+
+The gradients are those of the unsegmented Function to float64 round-off, with the
+error-gradient normalisation (4.9) too: a segment hands back z at its start *before*
+(4.9), because in the unbroken recursion that z(k) is normalised only after the
+earlier segment has added its own direct error e(k).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from . import kernels
+from .functional import adjoint_gradients, trajectories
+
+
+class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
+    """The Function of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` for K networks
+    (weight (K, N, N), tau (K, N), inputs (T, K, B, n_input), y0 (K, B, N)), storing y only
+    every ``segment_length`` steps.  Returns outputs (T, K, B, N - output_start) and y(T)."""
+
+    @staticmethod
+    def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold, output_start, segment_length):
+        steps = inputs.shape[0]
+        a = dt / tau
+        outputs = inputs.new_empty(steps, *y0.shape[:-1], y0.shape[-1] - output_start)
+        starts = []  # y at the start of every segment
+        y = y0
+        for first in range(0, steps, segment_length):
+            last = min(first + segment_length, steps)
+            starts.append(y)
+            states, _ = kernels.euler_forward(weight, a, inputs[first:last], y, activation)
+            outputs[first:last] = states[1:, ..., output_start:]
+            y = states[-1].clone()
+        ctx.save_for_backward(weight, tau, inputs, torch.stack(starts))
+        ctx.dt, ctx.activation, ctx.grad_threshold = dt, activation, grad_threshold
+        ctx.output_start, ctx.segment_length = output_start, segment_length
+        ctx.set_materialize_grads(False)
+        return outputs, y
+
+    @staticmethod
+    def backward(ctx, grad_outputs, grad_final):
+        weight, tau, inputs, starts = ctx.saved_tensors
+        steps, length = inputs.shape[0], ctx.segment_length
+        a = ctx.dt / tau
+        grad_weight, grad_tau = torch.zeros_like(weight), torch.zeros_like(tau)
+        grad_inputs = torch.empty_like(inputs)
+        z = grad_final  # ∂L/∂y at the end of the segment, from the later segments
+        for segment in range(len(starts) - 1, -1, -1):
+            first = segment * length
+            last = min(first + length, steps)
+            segment_inputs = inputs[first:last]
+            states, pre_activations, saved, use_kernel = trajectories(
+                weight, a, segment_inputs, starts[segment], ctx.activation)
+            grads = adjoint_gradients(
+                weight, tau, segment_inputs, states, pre_activations, saved, use_kernel,
+                None if grad_outputs is None else grad_outputs[first:last], z, ctx.output_start,
+                ctx.dt, ctx.activation, ctx.grad_threshold, normalise_initial=segment == 0)
+            segment_weight, segment_tau, grad_inputs[first:last], z = grads
+            grad_weight += segment_weight
+            grad_tau += segment_tau
+        return grad_weight, grad_tau, grad_inputs, z, None, None, None, None, None
+
+
+def segmented_leaky_integrator(weight, tau, inputs, y0, dt, activation, grad_threshold, output_start,
+                               segment_length):
+    """(outputs, final state) as :func:`~leakyrnn.functional.leaky_integrator` returns them, for one
+    network ((N, N) ...) or K, computed by :class:`SegmentedLeakyIntegratorBPTT`."""
+    single = weight.dim() == 2
+    if single:
+        weight, tau, y0, inputs = weight.unsqueeze(0), tau.unsqueeze(0), y0.unsqueeze(0), inputs.unsqueeze(1)
+    outputs, final = SegmentedLeakyIntegratorBPTT.apply(weight, tau, inputs, y0, dt, activation,
+                                                        grad_threshold, output_start, segment_length)
+    return (outputs.squeeze(1), final.squeeze(0)) if single else (outputs, final)
