@@ -4,8 +4,8 @@ The Euler recursion (2.12)-(2.14) and the adjoint recursion (2.19) are sequentia
 loops over T steps of tiny (B, N) matrix products.  As torch ops every step costs
 several microseconds of dispatch while its arithmetic is a fraction of one.  Here
 the loops run as numba-compiled functions on numpy views of the (contiguous, CPU)
-torch tensors: one BLAS call (numba's ``np.dot``, scipy's OpenBLAS) for the
-(B, N) x (N, N) product of each step, and the elementwise work (σ, σ', the Euler
+torch tensors: one BLAS call (scipy's OpenBLAS ?gemm, called by address: see
+:func:`_gemm`) for the (B, N) x (N, N) product of each step, and the elementwise work (σ, σ', the Euler
 update, the adjoint update) in flat loops over the B·N entries of a step, which
 LLVM vectorises.  Single-threaded; every BLAS call stays below OpenBLAS's
 threading threshold at the thesis's sizes.
@@ -234,6 +234,46 @@ def _tile(vector, batch, dtype):
     return flat
 
 
+# BLAS ?gemm straight from scipy's cython_blas (the BLAS numba's np.dot calls too), by
+# address: np.dot inside a time loop costs a view, shape checks and reference counts per
+# call, which at N = 16 is as much as the product itself.  _compile_lazily registers the
+# addresses as the symbols below and declares them as numba external functions.
+_blas_dgemm = _blas_sgemm = None  # numba ExternalFunctions, set by _compile_lazily
+_NO_TRANSPOSE, _TRANSPOSE = 78, 84  # ord("N"), ord("T")
+
+
+def _gemm_args(m, n, k, transpose_a, accumulate, dtype):
+    """The arguments of ?gemm for the row-major product C (m × n) = op(A) (m × k) · B (k × n) [+ C].
+
+    op(A) = Aᵀ with ``transpose_a`` (A stored k × m), else A.  Column-major BLAS sees the
+    same memory as Cᵀ = Bᵀ · op(A)ᵀ: dims = int32 [M, N, K, LDB, LDA, LDC] of that call,
+    then the two transpose characters as the bytes of dims[6]; scalars = [alpha, beta].
+    """
+    dims = np.empty(8, dtype=np.int32)
+    dims[0], dims[1], dims[2] = n, m, k
+    dims[3] = n  # Bᵀ: B's rows
+    dims[4] = m if transpose_a else k  # A's rows
+    dims[5] = n  # Cᵀ: C's rows
+    dims[6] = _NO_TRANSPOSE | ((_TRANSPOSE if transpose_a else _NO_TRANSPOSE) << 8)
+    dims[7] = 0
+    scalars = np.empty(2, dtype=dtype)
+    scalars[0] = 1.0
+    scalars[1] = 1.0 if accumulate else 0.0
+    return dims, scalars
+
+
+def _gemm(dims, scalars, a, b, c):
+    """C = op(A) B [+ C] with the arguments of :func:`_gemm_args`; a, b, c are the addresses
+    (``array.ctypes.data`` + byte offset) of the row-major A, B and C."""
+    d = dims.ctypes.data
+    alpha = scalars.ctypes.data
+    beta = alpha + scalars.itemsize
+    if scalars.itemsize == 8:
+        _blas_dgemm(d + 24, d + 25, d, d + 4, d + 8, alpha, b, d + 12, a, d + 16, beta, c, d + 20)
+    else:
+        _blas_sgemm(d + 24, d + 25, d, d + 4, d + 8, alpha, b, d + 12, a, d + 16, beta, c, d + 20)
+
+
 def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
                      store_sigmoid, code, scale):
     """One network: states[0] holds y(0); fill x(k) = W y(k) and y(k+1) = lerp(y(k), σ(x(k)) + I(k), a).
@@ -253,9 +293,12 @@ def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, si
     states_flat = states.reshape((steps + 1, size))
     sigmoid_flat = sigmoid.reshape((sigmoid.shape[0], size))
     pre_flat = pre_activations.reshape((pre_activations.shape[0], size))
+    dims, scalars = _gemm_args(batch, n, n, False, False, states.dtype)
+    step_bytes = size * states.itemsize
     for k in range(steps):
         row = k if store_pre else 0
-        np.dot(states[k], weight_t, pre_activations[row])  # x(k) = y(k) Wᵀ, one BLAS call
+        _gemm(dims, scalars, states.ctypes.data + k * step_bytes, weight_t.ctypes.data,
+              pre_activations.ctypes.data + row * step_bytes)  # x(k) = y(k) Wᵀ
         for b in range(batch):
             for i in range(n_input):
                 external[b * n + i] = inputs[k, b, i]
@@ -313,10 +356,18 @@ def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid,
     dsig = np.empty(size, dtype=np.float64)
     bits = np.empty((2, size), dtype=np.int64)
     z_flat = z.reshape(size)
-    product = np.empty((batch, n), dtype=z.dtype)
-    product_flat = product.reshape(size)
     block = np.empty((chunk, batch, n), dtype=z.dtype)  # δ of the current block of steps
-    block_weight = np.empty((n, n), dtype=z.dtype)
+    block_flat = block.reshape((chunk, size))
+    states_flat = states.reshape((steps + 1, size))
+    sigmoid_flat = sigmoid.reshape((sigmoid.shape[0], size))
+    pre_flat = pre_activations.reshape((pre_activations.shape[0], size))
+    step_bytes = size * z.itemsize
+    # The BLAS arguments, made before the loop: an array whose address a call takes must
+    # stay alive past the call, as these do (the loop uses them again).
+    adjoint_dims, adjoint_scalars = _gemm_args(batch, n, n, False, True, z.dtype)
+    block_dims, block_scalars = _gemm_args(n, n, chunk * batch, True, True, z.dtype)
+    last_rows = (steps - (steps - 1) // chunk * chunk) * batch  # the last block, k = 0 .. chunk - 1
+    last_dims, last_scalars = _gemm_args(n, n, last_rows, True, True, z.dtype)
     for i in range(n):
         for j in range(n):
             grad_weight[i, j] = 0.0
@@ -331,12 +382,11 @@ def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid,
             for i in range(n_input):
                 external[b * n + i] = inputs[k, b, i]
                 grad_inputs[k, b, i] = a_flat[i] * z[b, i]
-        y = states[k].reshape(size)
+        y = states_flat[k]
         first = (k // chunk) * chunk
-        delta_k = block[k - first]
-        delta = delta_k.reshape(size)
+        delta = block_flat[k - first]
         if have_sigmoid:
-            s_in = sigmoid[k].reshape(size)
+            s_in = sigmoid_flat[k]
             for m in range(size):
                 s = s_in[m]
                 sg = scale * s
@@ -345,23 +395,19 @@ def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid,
                 grad_a_flat[m] += zm * ((sg + external[m]) - y[m])
                 z_flat[m] = one_minus_a_flat[m] * zm
         else:
-            _sigma(pre_activations[k].reshape(size), sig, dsig, code, scale, bits, True)
+            _sigma(pre_flat[k], sig, dsig, code, scale, bits, True)
             for m in range(size):
                 zm = z_flat[m]
                 delta[m] = zm * (a_flat[m] * dsig[m])
                 grad_a_flat[m] += zm * ((sig[m] + external[m]) - y[m])
                 z_flat[m] = one_minus_a_flat[m] * zm
-        np.dot(delta_k, weight, product)  # δ(k) W = (Wᵀ δ(k))ᵀ, one BLAS call
-        for m in range(size):
-            z_flat[m] += product_flat[m]
-        if k == first:  # (2.20) for the block: Σ_k δ(k) y(k)ᵀ, one BLAS call
-            length = min(chunk, steps - first)
-            rows = length * batch
-            np.dot(block[:length].reshape((rows, n)).T,
-                   states[first:first + length].reshape((rows, n)), block_weight)
-            for i in range(n):
-                for j in range(n):
-                    grad_weight[i, j] += block_weight[i, j]
+        # z(k) = (1 - a) z(k+1) + Wᵀ δ(k): z += δ(k) W, one BLAS call
+        _gemm(adjoint_dims, adjoint_scalars, block.ctypes.data + (k - first) * step_bytes,
+              weight.ctypes.data, z.ctypes.data)
+        if k == first:  # (2.20) for the block: ∂L/∂W += Σ_k δ(k) y(k)ᵀ, one BLAS call
+            full = first + chunk <= steps
+            _gemm(block_dims if full else last_dims, block_scalars if full else last_scalars,
+                  block.ctypes.data, states.ctypes.data + first * step_bytes, grad_weight.ctypes.data)
     if use_threshold and normalise_initial:
         _normalise_rows(z, threshold)
     for i in range(n):  # (2.21)
@@ -380,6 +426,11 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
                           sigmoid[j], have_sigmoid, grad_outputs[:, j], have_outputs, output_start,
                           code, scale, threshold, use_threshold, normalise_initial, chunk, z[j],
                           grad_weight[j], grad_tau[j], grad_inputs[:, j])
+
+
+# Helpers inlined into their callers (numba IR level), so that the arrays they take cost
+# no reference counting per call inside the time loops.
+_INLINE = ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_gemm")
 
 
 def _kernels():
@@ -401,16 +452,23 @@ def _load():
 
 
 def _compile_lazily():
+    import llvmlite.binding
     import numba
-    import scipy.linalg.cython_blas  # noqa: F401  (numba's np.dot calls this BLAS)
+    import scipy.linalg.cython_blas  # noqa: F401  (the BLAS of _gemm)
+    from numba.extending import get_cython_function_address
 
-    options = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
     module = globals()
-    for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile", "_forward_network",
-                 "_backward_network"):
+    for name, routine in (("_blas_dgemm", "dgemm"), ("_blas_sgemm", "sgemm")):
+        symbol = "leakyrnn_" + routine  # resolved by name, so the cached machine code stays valid
+        llvmlite.binding.add_symbol(symbol, get_cython_function_address("scipy.linalg.cython_blas", routine))
+        module[name] = numba.types.ExternalFunction(symbol, numba.types.void(*[numba.types.voidptr] * 13))
+    options = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+    for name in ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile", "_gemm_args", "_gemm",
+                 "_forward_network", "_backward_network"):
         function = module[name]
         if not isinstance(function, numba.core.registry.CPUDispatcher):
-            module[name] = numba.njit(**options)(function)
+            inline = {"inline": "always"} if name in _INLINE else {}
+            module[name] = numba.njit(**options, **inline)(function)
     compiled = {name: numba.njit(**options)(module[name])
                 for name in ("_forward_loop", "_backward_loop")}
     _state["compiled"] = compiled
