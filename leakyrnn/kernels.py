@@ -57,8 +57,8 @@ import weakref
 import numpy as np
 import torch
 
-__all__ = ["supports", "euler_forward", "bptt_forward", "bptt_backward", "available", "enabled",
-           "set_enabled", "disabled"]
+__all__ = ["supports", "euler_forward", "bptt_forward", "bptt_backward", "squared_errors",
+           "error_gradients", "available", "enabled", "set_enabled", "disabled"]
 
 # Activation codes inside the kernels.
 _SIGMOID, _LINEAR, _RELU = 0, 1, 2
@@ -428,6 +428,34 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
                           grad_weight[j], grad_tau[j], grad_inputs[:, j])
 
 
+def _squared_errors_loop(outputs, targets, dt, errors):
+    """(2.16): errors[j, b] = dt/2 Σ_k Σ_i (y_i(k) - d_i(k))², outputs (T, K, B, n), targets (T, K or 1, B, n)."""
+    steps, count, batch, n = outputs.shape
+    shared = targets.shape[1] == 1
+    for j in range(count):
+        for b in range(batch):
+            total = 0.0
+            for k in range(steps):
+                row = 0.0
+                for i in range(n):
+                    difference = outputs[k, j, b, i] - targets[k, 0 if shared else j, b, i]
+                    row += difference * difference
+                total += row
+            errors[j, b] = (0.5 * dt) * total
+
+
+def _error_gradients_loop(outputs, targets, dt, grad_errors, grad_outputs):
+    """The derivative of (2.16): grad_outputs[k, j, b] = dt · grad_errors[j, b] · (y(k) - d(k))."""
+    steps, count, batch, n = outputs.shape
+    shared = targets.shape[1] == 1
+    for k in range(steps):
+        for j in range(count):
+            for b in range(batch):
+                weight = dt * grad_errors[j, b]
+                for i in range(n):
+                    grad_outputs[k, j, b, i] = weight * (outputs[k, j, b, i] - targets[k, 0 if shared else j, b, i])
+
+
 # Helpers inlined into their callers (numba IR level), so that the arrays they take cost
 # no reference counting per call inside the time loops.
 _INLINE = ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_gemm")
@@ -470,7 +498,8 @@ def _compile_lazily():
             inline = {"inline": "always"} if name in _INLINE else {}
             module[name] = numba.njit(**options, **inline)(function)
     compiled = {name: numba.njit(**options)(module[name])
-                for name in ("_forward_loop", "_backward_loop")}
+                for name in ("_forward_loop", "_backward_loop", "_squared_errors_loop",
+                             "_error_gradients_loop")}
     _state["compiled"] = compiled
 
 
@@ -664,3 +693,32 @@ def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_outp
                 z.numpy(), grad_weight.numpy(), grad_tau.numpy(), grad_inputs.numpy()):
         return None
     return grad_weight, grad_tau, grad_inputs, z
+
+
+# The error (2.16) of :func:`leakyrnn.loss.pattern_errors` and its derivative: one compiled
+# pass each over the (T, K, B, n) outputs instead of half a dozen torch passes (a tenth
+# of a training epoch at the chapter-4 size).  Both return None where they cannot run.
+
+def _loss_usable(outputs, targets) -> bool:
+    return (enabled() and outputs.dim() == 4 and targets.dim() == 4 and outputs.dtype in _DTYPES
+            and _usable((outputs, targets), outputs.dtype) and _kernels() is not None)
+
+
+def squared_errors(outputs, targets, dt):
+    """(2.16) per pattern (K, B) of ``outputs`` (T, K, B, n) against ``targets`` (T, K or 1, B, n)."""
+    if not _loss_usable(outputs, targets):
+        return None
+    errors = outputs.new_empty(outputs.shape[1:3])
+    ok = _run("_squared_errors_loop", outputs.detach().numpy(), targets.detach().numpy(), float(dt),
+              errors.numpy())
+    return errors if ok else None
+
+
+def error_gradients(outputs, targets, dt, grad_errors):
+    """∂L/∂outputs (T, K, B, n) of L with ∂L/∂E = ``grad_errors`` (K, B), E of :func:`squared_errors`."""
+    if not (_loss_usable(outputs, targets) and _usable((grad_errors,), outputs.dtype)):
+        return None
+    grad_outputs = outputs.new_empty(outputs.shape)
+    ok = _run("_error_gradients_loop", outputs.detach().numpy(), targets.detach().numpy(), float(dt),
+              grad_errors.detach().numpy(), grad_outputs.numpy())
+    return grad_outputs if ok else None

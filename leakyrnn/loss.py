@@ -10,13 +10,53 @@ from __future__ import annotations
 
 import torch
 
+from . import kernels
 from .activations import Activation
 
 
 def pattern_errors(outputs: torch.Tensor, targets: torch.Tensor, dt: float) -> torch.Tensor:
-    """(2.16) per pattern: E_p = dt Σ_k ½ Σ_i (y_i(k) - d_i(k))², shape (B,) (or (K, B))."""
+    """(2.16) per pattern: E_p = dt Σ_k ½ Σ_i (y_i(k) - d_i(k))², shape (B,) (or (K, B)).
+
+    The error and its derivative e = dt (y - d) are one compiled pass each on the CPU
+    (:class:`SquaredErrors`); targets that need a gradient, or broadcast otherwise than
+    over the network axis, take the torch ops.
+    """
     _check_shapes(outputs, targets)
+    batched = outputs.dim() == 4
+    outputs_4d = outputs if batched else outputs.unsqueeze(1)
+    targets_4d = targets if batched else targets.unsqueeze(1)
+    steps, _, batch, width = outputs_4d.shape
+    if (targets_4d.shape not in (outputs_4d.shape, (steps, 1, batch, width))
+            or (torch.is_grad_enabled() and targets.requires_grad)):
+        return _squared_errors(outputs, targets, dt)
+    errors = SquaredErrors.apply(outputs_4d, targets_4d, float(dt))
+    return errors if batched else errors.squeeze(0)
+
+
+def _squared_errors(outputs, targets, dt):
     return 0.5 * dt * (outputs - targets).square().sum(dim=-1).sum(dim=0)
+
+
+class SquaredErrors(torch.autograd.Function):
+    """(2.16) of outputs (T, K, B, n) against targets (T, K or 1, B, n) → (K, B); targets get no gradient.
+
+    The compiled loops of :mod:`leakyrnn.kernels` where they can run, torch ops elsewhere.
+    """
+
+    @staticmethod
+    def forward(ctx, outputs, targets, dt):
+        ctx.save_for_backward(outputs, targets)
+        ctx.dt = dt
+        errors = kernels.squared_errors(outputs, targets, dt)
+        return _squared_errors(outputs, targets, dt) if errors is None else errors
+
+    @staticmethod
+    def backward(ctx, grad_errors):
+        outputs, targets = ctx.saved_tensors
+        grad_outputs = kernels.error_gradients(outputs, targets, ctx.dt, grad_errors)
+        if grad_outputs is None:  # the derivative of (2.16), as torch ops
+            grad_outputs = (ctx.dt * grad_errors).unsqueeze(-1) * (outputs - targets)
+        return grad_outputs, None, None
 
 
 def pattern_cross_entropies(outputs: torch.Tensor, targets: torch.Tensor, dt: float) -> torch.Tensor:
@@ -39,6 +79,9 @@ def check_cross_entropy_activation(activation: Activation) -> None:
 
 
 def _check_shapes(outputs: torch.Tensor, targets: torch.Tensor) -> None:
+    shared = outputs.shape[:1] + (1,) + outputs.shape[2:] if outputs.dim() == 4 else None
+    if outputs.dim() in (3, 4) and targets.shape in (outputs.shape, shared):
+        return  # the common cases, without torch.broadcast_shapes (tens of µs)
     try:
         fits = outputs.dim() in (3, 4) and torch.broadcast_shapes(outputs.shape, targets.shape) == outputs.shape
     except RuntimeError:
