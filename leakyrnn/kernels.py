@@ -385,22 +385,22 @@ def _backward_network(weight, tau, dt, inputs, states, pre_activations, sigmoid,
         y = states_flat[k]
         first = (k // chunk) * chunk
         delta = block_flat[k - first]
-        if have_sigmoid:
+        # One loop per result: LLVM vectorises a loop only while it can check the arrays
+        # it writes against those it reads, which a single loop over all of them exceeds.
+        if have_sigmoid:  # σ = gain · s, σ' = gain · s (1 - s)
             s_in = sigmoid_flat[k]
             for m in range(size):
-                s = s_in[m]
-                sg = scale * s
-                zm = z_flat[m]
-                delta[m] = zm * (a_flat[m] * (sg * (1.0 - s)))
-                grad_a_flat[m] += zm * ((sg + external[m]) - y[m])
-                z_flat[m] = one_minus_a_flat[m] * zm
+                sig[m] = scale * s_in[m]
+            for m in range(size):
+                dsig[m] = sig[m] * (1.0 - s_in[m])
         else:
             _sigma(pre_flat[k], sig, dsig, code, scale, bits, True)
-            for m in range(size):
-                zm = z_flat[m]
-                delta[m] = zm * (a_flat[m] * dsig[m])
-                grad_a_flat[m] += zm * ((sig[m] + external[m]) - y[m])
-                z_flat[m] = one_minus_a_flat[m] * zm
+        for m in range(size):  # δ(k) = a ⊙ σ'(x(k)) ⊙ z(k+1)
+            delta[m] = z_flat[m] * (a_flat[m] * dsig[m])
+        for m in range(size):  # ∂L/∂a += z(k+1) ⊙ (σ(x(k)) + I(k) - y(k))
+            grad_a_flat[m] += z_flat[m] * ((sig[m] + external[m]) - y[m])
+        for m in range(size):
+            z_flat[m] = one_minus_a_flat[m] * z_flat[m]
         # z(k) = (1 - a) z(k+1) + Wᵀ δ(k): z += δ(k) W, one BLAS call
         _gemm(adjoint_dims, adjoint_scalars, block.ctypes.data + (k - first) * step_bytes,
               weight.ctypes.data, z.ctypes.data)
