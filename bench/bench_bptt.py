@@ -192,11 +192,13 @@ def cpu_section(args):
             per_step = seconds / steps * 1e6
             ratio = f"{seconds / base:9.1f}" if base else f"{'-':>9s}"
             print(f"  {name:38s} {per_step:9.2f} {ratio}")
-        if base:
-            print(f"  speed-up of the kernel: {times['plain autograd (Python loop), f64'] / base:.1f}x "
-                  f"over plain autograd (target >= 20), "
-                  f"{times['torch.nn.RNN, f32'] / base:.1f}x over nn.RNN f32 and "
-                  f"{times['torch.nn.RNN, f64'] / base:.1f}x over nn.RNN f64 (target >= 5)")
+        labels = {reference: "the LeakyRNN module", "leaky_integrator(), kernel, f64": "the Function alone"}
+        for name, label in labels.items() if base else ():
+            seconds = times[name]
+            print(f"  speed-up of {label}: "
+                  f"{times['plain autograd (Python loop), f64'] / seconds:.1f}x over plain autograd "
+                  f"(target >= 20), {times['torch.nn.RNN, f32'] / seconds:.1f}x over nn.RNN f32 and "
+                  f"{times['torch.nn.RNN, f64'] / seconds:.1f}x over nn.RNN f64 (target >= 5)")
     return results
 
 

@@ -641,8 +641,9 @@ def bptt_forward(weight, a, inputs, y0, activation):
 
 # Steps per dW block: the block's GEMM (N x rows x N) stays under OpenBLAS's threading
 # threshold (M·N·K <= 65536 · 4), so the BLAS never wakes threads for it (which costs far
-# more than it saves at these sizes), and the block's δ stay in cache.
-_BLOCK_MNK = 200_000
+# more than it saves at these sizes), and the block's δ stay in cache.  Measured at the
+# figure-8 width, 10 steps a block (10^5) beat 20 (2·10^5) by 6 % and 5 by 2 %.
+_BLOCK_MNK = 100_000
 
 
 def bptt_backward(weight, tau, inputs, states, pre_activations, saved, grad_outputs, grad_final,
