@@ -92,3 +92,16 @@ def test_group_dropout_reports_each_half_and_both(tmp_path):
     assert set(errors) == {"train", "test", "train_upper_half", "test_upper_half",
                            "train_lower_half", "test_lower_half"}
     assert errors["test_upper_half"] != errors["test_lower_half"]
+
+
+def test_segment_length_trains_the_same_run(tmp_path):
+    """--segment-length changes the memory, not the run: the same errors after a few epochs."""
+    summaries = []
+    for name, flags in (("whole", []), ("segmented", ["--segment-length", "10"])):
+        assert train.main(["--epochs", "5", "--eval-every", "5", "--grad-threshold", "1", "--no-progress",
+                           "--logdir", str(tmp_path / name), *flags]) == 0
+        summaries.append(json.loads((tmp_path / name / "summary.json").read_text()))
+    whole, segmented = summaries
+    assert segmented["config"]["segment_length"] == 10 and whole["config"]["segment_length"] is None
+    for key in ("final_train_error", "final_test_error"):
+        assert segmented[key] == pytest.approx(whole[key], rel=1e-12)
