@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import CheckpointError
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
@@ -121,6 +122,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
     parser.add_argument("--population", type=positive_int, default=32,
                         help="a grid trains up to this many runs of the same shape as one batch (1: one by one)")
+    parser.add_argument("--threads", type=positive_int, default=kernels.get_num_threads(),
+                        help="threads a population's kernels split its networks over; the results do not "
+                             "depend on it (default 1, or LEAKYRNN_THREADS)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.resume and args.logdir is None:
@@ -180,6 +184,7 @@ def report(summary: dict, logdir: Path) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    kernels.set_num_threads(args.threads)
     try:
         config, varied = base_config(args)
         runs = expand_grid(config, varied)

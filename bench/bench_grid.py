@@ -4,13 +4,16 @@
     python bench/bench_grid.py --biped          # also: the chapter-4 epoch and what 10^6 epochs cost
 
 Both ways train the same runs with the same loop (train.py's); the population
-does one batched forward and backward per epoch for all of them.  Times are
-medians of --repeats; the ratio is per-network epochs per second.
+does one batched forward and backward per epoch for all of them, on one thread and
+then with its kernels splitting the networks over every core
+(kernels.set_num_threads).  Times are medians of --repeats; the ratios are
+per-network epochs per second against one by one.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -21,6 +24,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from leakyrnn import kernels  # noqa: E402
 from leakyrnn.tasks import figure8_task  # noqa: E402
 from leakyrnn.training import TrainConfig, fit, fit_population  # noqa: E402
 
@@ -54,12 +58,17 @@ def main() -> None:
 
     sequential = statistics.median(timed(one_by_one) for _ in range(args.repeats))
     batched = statistics.median(timed(together) for _ in range(args.repeats))
+    cores = os.cpu_count() or 1
+    kernels.set_num_threads(cores)  # the population's kernels split its networks over the cores
+    threaded = statistics.median(timed(together) for _ in range(args.repeats))
+    kernels.set_num_threads(1)
     network_epochs = len(configs) * args.epochs
-    print(f"figure 8 grid: {len(configs)} runs x {args.epochs} epochs (N = 35, B = 8, T = 64), one thread")
-    print(f"{'mode':<22} {'wall s':>8} {'net-epochs/s':>13} {'ms/net-epoch':>13}")
-    for name, seconds in (("one after another", sequential), ("one population", batched)):
-        print(f"{name:<22} {seconds:8.2f} {network_epochs / seconds:13.0f} {1e3 * seconds / network_epochs:13.3f}")
-    print(f"per-network throughput ratio (population / one by one): {sequential / batched:.1f}x")
+    print(f"figure 8 grid: {len(configs)} runs x {args.epochs} epochs (N = 35, B = 8, T = 64)")
+    print(f"{'mode':<34} {'wall s':>8} {'net-epochs/s':>13} {'ms/net-epoch':>13} {'x one by one':>13}")
+    for name, seconds in (("one after another, 1 thread", sequential), ("one population, 1 thread", batched),
+                          (f"one population, {cores} threads", threaded)):
+        print(f"{name:<34} {seconds:8.2f} {network_epochs / seconds:13.0f} {1e3 * seconds / network_epochs:13.3f}"
+              f" {sequential / seconds:13.1f}")
 
     if args.biped:
         from biped.task import biped_task

@@ -58,7 +58,8 @@ import numpy as np
 import torch
 
 __all__ = ["supports", "euler_forward", "bptt_forward", "bptt_backward", "squared_errors",
-           "error_gradients", "available", "enabled", "set_enabled", "disabled"]
+           "error_gradients", "available", "enabled", "set_enabled", "disabled", "set_num_threads",
+           "get_num_threads"]
 
 # Activation codes inside the kernels.
 _SIGMOID, _LINEAR, _RELU = 0, 1, 2
@@ -66,7 +67,18 @@ _CODES = {"sigmoid": _SIGMOID, "scaled_sigmoid": _SIGMOID, "linear": _LINEAR, "r
 _DTYPES = (torch.float32, torch.float64)
 
 _lock = threading.Lock()
-_state = {"compiled": None, "import_failed": False, "enabled": True, "save_sigmoid": True}
+def _threads_from_environment() -> int:
+    text = os.environ.get("LEAKYRNN_THREADS", "").strip()
+    if not text:
+        return 1
+    if text.isdigit() and int(text) >= 1:
+        return int(text)
+    warnings.warn(f"LEAKYRNN_THREADS must be an integer >= 1, got {text!r}; using 1", RuntimeWarning)
+    return 1
+
+
+_state = {"compiled": None, "import_failed": False, "enabled": True, "save_sigmoid": True,
+          "threads": _threads_from_environment()}
 
 # Constants of the exp below (fdlibm's split of ln 2: n * _LN2_HI is exact for |n| < 2^20).
 _LOG2E = 1.4426950408889634
@@ -95,6 +107,24 @@ def set_enabled(flag: bool) -> bool:
     previous = _state["enabled"]
     _state["enabled"] = bool(flag)
     return previous
+
+
+def set_num_threads(threads: int) -> int:
+    """Split the K networks of a batched call over up to ``threads`` threads; returns the previous count.
+
+    The default is 1, or ``LEAKYRNN_THREADS`` from the environment.  The results do not
+    depend on it: every network runs exactly as it would alone.
+    """
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+    previous = _state["threads"]
+    _state["threads"] = threads
+    return previous
+
+
+def get_num_threads() -> int:
+    """The threads a batched call splits its networks over (see :func:`set_num_threads`)."""
+    return _state["threads"]
 
 
 @contextlib.contextmanager
@@ -503,13 +533,62 @@ def _compile_lazily():
     _state["compiled"] = compiled
 
 
+# The network axis of every argument of the batched loops (None: shared by all networks).
+# K networks are independent, so a call splits them over up to get_num_threads() threads
+# (the loops release the GIL); each network runs exactly as it would alone.  Not torch's
+# thread count: torch's OpenMP threads spin after each op and would compete with these.
+_NETWORK_AXES = {
+    "_forward_loop": (0, 0, 1, 0, 0, None, 0, None, None, None),
+    "_backward_loop": (0, 0, None, 1, 0, 0, 0, None, 1, None, None, None, None, None, None, None, None,
+                       0, 0, 0, 1),
+}
+_workers = {"threads": 0, "executor": None}
+
+
+def _executor(threads: int):
+    """The worker threads (threads - 1 of them: the calling thread takes a share too)."""
+    if _workers["threads"] != threads:
+        import concurrent.futures
+
+        if _workers["executor"] is not None:
+            _workers["executor"].shutdown(wait=True)
+        _workers["executor"] = concurrent.futures.ThreadPoolExecutor(threads - 1, "leakyrnn-kernels")
+        _workers["threads"] = threads
+    return _workers["executor"]
+
+
+def _networks(array, axis, first, last):
+    if axis is None:
+        return array
+    return array[first:last] if axis == 0 else array[:, first:last]
+
+
+def _call(function, name, args) -> None:
+    """``function(*args)``, its K networks split over up to :func:`get_num_threads` threads."""
+    axes = _NETWORK_AXES.get(name)
+    threads = min(args[0].shape[0], _state["threads"]) if axes else 1
+    if threads <= 1:
+        function(*args)
+        return
+    count = args[0].shape[0]
+    bounds = [count * share // threads for share in range(threads + 1)]
+    shares = [[_networks(arg, axis, bounds[t], bounds[t + 1]) for arg, axis in zip(args, axes)]
+              for t in range(threads)]
+    with _lock:
+        executor = _executor(threads)
+    others = [executor.submit(function, *share) for share in shares[1:]]
+    function(*shares[0])  # this thread takes the first share
+    for other in others:
+        other.result()
+
+
 def _run(name, *args) -> bool:
     """Run compiled loop ``name``; False (and the kernels off for good) if numba fails to compile it."""
     compiled = _kernels()
     if compiled is None:
         return False
     try:
-        compiled[name](*args)
+        _call(compiled[name], name, args)
     except Exception as error:
         from numba.core.errors import NumbaError
 

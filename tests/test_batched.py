@@ -95,3 +95,29 @@ def test_shapes_are_checked():
         leaky_integrator(weight, tau, inputs[:, 0], y0, 0.3, activation)
     with pytest.raises(ValueError, match="output_start"):
         leaky_integrator(weight, tau, inputs, y0, 0.3, activation, output_start=N)
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_networks_split_over_threads_give_the_same_bits(threads):
+    """A batched call's K networks run on several threads exactly as on one."""
+    weight, tau, inputs, y0 = _networks(3, count=5)
+    activation = get_activation("sigmoid")
+    generator = torch.Generator().manual_seed(4)
+    grad_outputs = torch.randn(STEPS, 5, BATCH, N - OUTPUT_START, generator=generator, dtype=DOUBLE)
+    grad_final = torch.randn(5, BATCH, N, generator=generator, dtype=DOUBLE)
+    previous = kernels.set_num_threads(1)
+    try:
+        alone = _run(weight, tau, inputs, y0, activation, 0.3, grad_outputs, grad_final)
+        kernels.set_num_threads(threads)
+        split = _run(weight, tau, inputs, y0, activation, 0.3, grad_outputs, grad_final)
+        assert not kernels.available() or kernels._workers["threads"] == threads  # it did split
+    finally:
+        kernels.set_num_threads(previous)
+    for actual, expected in zip(split, alone):
+        assert torch.equal(actual, expected)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
+def test_bad_thread_counts_are_refused(bad):
+    with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+        kernels.set_num_threads(bad)
