@@ -7,7 +7,7 @@ the loops run as numba-compiled functions on numpy views of the (contiguous, CPU
 torch tensors: one BLAS call (scipy's OpenBLAS ?gemm, called by address: see
 :func:`_gemm`) for the (B, N) x (N, N) product of each step, and the elementwise work (σ, σ', the Euler
 update, the adjoint update) in flat loops over the B·N entries of a step, which
-LLVM vectorises.  Single-threaded; every BLAS call stays below OpenBLAS's
+LLVM vectorises.  One thread per network; every BLAS call stays below OpenBLAS's
 threading threshold at the thesis's sizes.
 
 - :func:`supports` says whether the kernels can take a call: numba (and scipy's
@@ -30,6 +30,8 @@ threading threshold at the thesis's sizes.
 - All of them take K networks at once (weight (K, N, N), the layout of
   :mod:`leakyrnn.functional`'s loops) and run them one after the other inside the
   compiled loop, each exactly as it would run alone; a single network is K = 1.
+  :func:`set_num_threads` (default 1, or ``LEAKYRNN_THREADS``) splits the K networks
+  over that many threads, with the same results.
 - The forward's trajectories come from a small pool of buffers (:func:`_empty`), reused
   once no tensor refers to them: a training loop does not page-fault fresh memory every
   epoch.  The pool keeps up to ``_POOL_SIZE`` buffers alive between calls.
@@ -50,6 +52,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 import threading
 import warnings
 import weakref
@@ -281,10 +284,10 @@ def _gemm_args(m, n, k, transpose_a, accumulate, dtype):
     """
     dims = np.empty(8, dtype=np.int32)
     dims[0], dims[1], dims[2] = n, m, k
-    dims[3] = n  # Bᵀ: B's rows
-    dims[4] = m if transpose_a else k  # A's rows
-    dims[5] = n  # Cᵀ: C's rows
-    dims[6] = _NO_TRANSPOSE | ((_TRANSPOSE if transpose_a else _NO_TRANSPOSE) << 8)
+    dims[3] = n  # the leading dimension of Bᵀ: the length of B's rows
+    dims[4] = m if transpose_a else k  # of A as stored: the length of its rows
+    dims[5] = n  # of Cᵀ: the length of C's rows
+    dims[6] = _NO_TRANSPOSE | ((_TRANSPOSE if transpose_a else _NO_TRANSPOSE) << 8)  # little-endian
     dims[7] = 0
     scalars = np.empty(2, dtype=dtype)
     scalars[0] = 1.0
@@ -515,6 +518,8 @@ def _compile_lazily():
     import scipy.linalg.cython_blas  # noqa: F401  (the BLAS of _gemm)
     from numba.extending import get_cython_function_address
 
+    if sys.byteorder != "little":  # _gemm_args packs characters into an int32
+        raise ImportError("the compiled loops assume a little-endian machine")
     module = globals()
     for name, routine in (("_blas_dgemm", "dgemm"), ("_blas_sgemm", "sgemm")):
         symbol = "leakyrnn_" + routine  # resolved by name, so the cached machine code stays valid
