@@ -225,8 +225,12 @@ class Run:
     def training_mask(self, epoch: int) -> torch.Tensor | None:
         return None if self.dropout is None else self.dropout.training_mask(epoch).to(self.config.device)
 
-    def step(self, loss: torch.Tensor, connectivity, n_steps: int) -> None:
-        """Regularise and clip the gradient that ``loss.backward()`` left, then take one step."""
+    def step(self, loss: float, connectivity, n_steps: int) -> None:
+        """Regularise and clip the gradient the backward left, then take one step.
+
+        ``loss`` is this epoch's error, the value the closure hands the optimizer
+        (delta-bar-delta reads it).
+        """
         config, network = self.config, self.network
         if config.l1 or config.l2:
             add_weight_penalty_grad_(network.W, config.l1, config.l2, n_steps)  # (3.16), (3.18)
@@ -295,15 +299,18 @@ class Run:
         return summary
 
 
-def population_outputs(runs: list[Run], inputs, y0s, connectivities) -> torch.Tensor:
-    """The outputs (T, K, B, n_output) of K networks of one shape, in one batched call."""
+def population_outputs(runs: list[Run], inputs, initial_outputs, connectivities) -> torch.Tensor:
+    """The outputs (T, K, B, n_output) of K networks of one shape, in one batched call.
+
+    Every network starts from the same y(0) (``initial_state(B, initial_outputs)``).
+    """
     networks = [run.network for run in runs]
-    weight = torch.stack([n.effective_weight(c) for n, c in zip(networks, connectivities)])
-    tau = torch.stack([n.effective_tau() for n in networks])
-    first = networks[0]
-    return leaky_integrator(weight, tau, inputs.unsqueeze(1).expand(-1, len(runs), -1, -1),
-                            torch.stack(y0s), first.dt, first.activation, first.grad_threshold,
-                            output_start=first.output_slice.start, segment_length=first.segment_length)
+    weight, tau = LeakyRNN.stacked_parameters(networks, connectivities)
+    first, count = networks[0], len(runs)
+    y0 = first.initial_state(inputs.shape[1], initial_outputs).expand(count, -1, -1)
+    return leaky_integrator(weight, tau, inputs.unsqueeze(1).expand(-1, count, -1, -1), y0, first.dt,
+                            first.activation, first.grad_threshold, output_start=first.output_slice.start,
+                            segment_length=first.segment_length)
 
 
 @torch.no_grad()
@@ -315,8 +322,7 @@ def population_scores(runs: list[Run], task: SequenceTask) -> list[dict]:
         for split, inputs, targets, initial in (
                 ("train", task.train_inputs, task.train_targets, task.train_initial_outputs),
                 ("test", task.test_inputs, task.test_targets, task.test_initial_outputs)):
-            y0s = [run.network.initial_state(inputs.shape[1], initial) for run in runs]
-            outputs = population_outputs(runs, inputs, y0s, masks)
+            outputs = population_outputs(runs, inputs, initial, masks)
             for k, run_scores in enumerate(scores):
                 run_scores[split + suffix] = (outputs[:, k], pattern_errors(outputs[:, k], targets, task.dt))
     return scores
@@ -348,19 +354,16 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
         if not active:
             break
         connectivities = [run.training_mask(epoch) for run in active]
-        y0s = [run.network.initial_state(task.train_inputs.shape[1], task.train_initial_outputs)
-               for run in active]
         for run in active:
             run.optimizer.zero_grad(set_to_none=True)
-        outputs = population_outputs(active, task.train_inputs, y0s, connectivities)
+        outputs = population_outputs(active, task.train_inputs, task.train_initial_outputs, connectivities)
         losses = objective(outputs, task.train_targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
         losses.sum().backward()  # the networks share no parameter: one backward serves all
         done = epoch + 1
-        values = {}
-        for run, loss, connectivity in zip(active, losses, connectivities):
-            run.step(loss, connectivity, n_steps)
+        values = dict(zip(active, losses.tolist()))  # one transfer for all runs
+        for run, connectivity in zip(active, connectivities):
+            run.step(values[run], connectivity, n_steps)
             run.epoch = done
-            values[run] = loss.item()
             run.check_divergence(values[run], epoch)
         if done % config.eval_every == 0 or done == config.epochs:
             scored = [run for run in active if not run.stopped]
