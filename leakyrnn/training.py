@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import torch
+from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -162,6 +163,12 @@ def evaluation_masks(dropout) -> dict[str, torch.Tensor | None]:
     return {"": None}
 
 
+def log_scalars(writer: SummaryWriter, values: dict[str, float], step: int) -> None:
+    """Scalars of one step as one TensorBoard event (``add_scalar`` writes an event each, ~50 µs apiece)."""
+    summary = Summary(value=[Summary.Value(tag=tag, simple_value=float(value)) for tag, value in values.items()])
+    writer._get_file_writer().add_summary(summary, step)
+
+
 class CurveFile:
     """``curves.csv``: one row per evaluation; on resume, rows past the checkpoint are dropped."""
 
@@ -261,16 +268,15 @@ class Run:
         if not (math.isfinite(self.train_error) and math.isfinite(self.test_error)):
             self.diverged = self.stopped = True
             return
-        writer = self.writer
         self.curves.append(done, self.train_error, self.test_error)
-        writer.add_scalar("loss/train_step", loss, done)  # the optimised cost, before the step
         self.final_errors = {name: errors.mean().item() for name, (_, errors) in scores.items()}
-        for name, error in self.final_errors.items():
-            writer.add_scalar(f"error/{name}", error, done)
-        writer.add_scalar("tau/min", self.network.tau[self.network.n_input:].min().item(), done)
+        scalars = {"loss/train_step": loss}  # the optimised cost, before the step
+        scalars.update({f"error/{name}": error for name, error in self.final_errors.items()})
+        scalars["tau/min"] = self.network.tau[self.network.n_input:].min().item()
         for split, labels in (("train", task.train_labels), ("test", task.test_labels)):
             for label, error in zip(labels, scores[split][1].tolist()):
-                writer.add_scalar(f"pattern_error/{split}/{label}", error, done)
+                scalars[f"pattern_error/{split}/{label}"] = error
+        log_scalars(self.writer, scalars, done)
         if self.train_error < self.best["train_error"]:
             self.best.update(train_error=self.train_error, train_epoch=done)
             self.best_weights = {k: v.clone() for k, v in self.network.state_dict().items()}
@@ -281,7 +287,7 @@ class Run:
                                            ("test", task.test_targets, task.test_labels)):
                 figure = plot_outputs(scores[split][0], targets, labels, task.output_names, task.dt,
                                       f"{task.name} {split}, epoch {done}")
-                writer.add_figure(f"outputs/{split}", figure, done)
+                self.writer.add_figure(f"outputs/{split}", figure, done)
 
     def finish(self, wall_time: float, population_size: int) -> dict:
         self.writer.close()

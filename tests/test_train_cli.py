@@ -105,3 +105,22 @@ def test_segment_length_trains_the_same_run(tmp_path):
     assert segmented["config"]["segment_length"] == 10 and whole["config"]["segment_length"] is None
     for key in ("final_train_error", "final_test_error"):
         assert segmented[key] == pytest.approx(whole[key], rel=1e-12)
+
+
+def test_tensorboard_holds_the_curves_and_each_patterns_error(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    logdir = tmp_path / "run"
+    assert train.main(["--epochs", "20", "--eval-every", "10", "--lr", "0.3", "--plot-every", "1000",
+                       "--logdir", str(logdir), "--no-progress"]) == 0
+    summary = json.loads((logdir / "summary.json").read_text())
+    events = EventAccumulator(str(logdir))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"loss/train_step", "error/train", "error/test", "tau/min"} <= tags
+    assert sum(tag.startswith("pattern_error/train/") for tag in tags) == 8
+    assert sum(tag.startswith("pattern_error/test/") for tag in tags) == 8
+    last = events.Scalars("error/train")[-1]
+    assert last.step == 20 and last.value == pytest.approx(summary["final_train_error"], rel=1e-6)
+    pattern = min(tag for tag in tags if tag.startswith("pattern_error/test/"))
+    assert [event.step for event in events.Scalars(pattern)] == [10, 20]
