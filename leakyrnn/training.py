@@ -361,7 +361,7 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
             break
         connectivities = [run.training_mask(epoch) for run in active]
         for run in active:
-            run.optimizer.zero_grad(set_to_none=True)
+            run.network.zero_grad(set_to_none=True)  # the optimizer's parameters, without its wrappers
         outputs = population_outputs(active, task.train_inputs, task.train_initial_outputs, connectivities)
         losses = objective(outputs, task.train_targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
         losses.sum().backward()  # the networks share no parameter: one backward serves all
