@@ -328,7 +328,8 @@ def main(argv=None):
           f"torch threads = {torch.get_num_threads()}")
     try:
         import numba
-        print(f"numba {numba.__version__} (kernels single-threaded; each BLAS call of theirs stays "
+        print(f"numba {numba.__version__} (kernels on one thread, kernels.get_num_threads() = "
+              f"{kernels.get_num_threads()}; each BLAS call of theirs stays "
               f"below OpenBLAS's threading threshold)")
     except ImportError:
         print("numba not installed: no kernel rows")
