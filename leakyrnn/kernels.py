@@ -70,6 +70,8 @@ _CODES = {"sigmoid": _SIGMOID, "scaled_sigmoid": _SIGMOID, "linear": _LINEAR, "r
 _DTYPES = (torch.float32, torch.float64)
 
 _lock = threading.Lock()
+
+
 def _threads_from_environment() -> int:
     text = os.environ.get("LEAKYRNN_THREADS", "").strip()
     if not text:
@@ -571,11 +573,11 @@ def _networks(array, axis, first, last):
 def _call(function, name, args) -> None:
     """``function(*args)``, its K networks split over up to :func:`get_num_threads` threads."""
     axes = _NETWORK_AXES.get(name)
-    threads = min(args[0].shape[0], _state["threads"]) if axes else 1
+    count = args[0].shape[0]  # K: every batched loop takes the weights first
+    threads = min(count, _state["threads"]) if axes else 1
     if threads <= 1:
         function(*args)
         return
-    count = args[0].shape[0]
     bounds = [count * share // threads for share in range(threads + 1)]
     shares = [[_networks(arg, axis, bounds[t], bounds[t + 1]) for arg, axis in zip(args, axes)]
               for t in range(threads)]

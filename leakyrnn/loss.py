@@ -22,15 +22,11 @@ def pattern_errors(outputs: torch.Tensor, targets: torch.Tensor, dt: float) -> t
     over the network axis, take the torch ops.
     """
     _check_shapes(outputs, targets)
-    batched = outputs.dim() == 4
-    outputs_4d = outputs if batched else outputs.unsqueeze(1)
-    targets_4d = targets if batched else targets.unsqueeze(1)
-    steps, _, batch, width = outputs_4d.shape
-    if (targets_4d.shape not in (outputs_4d.shape, (steps, 1, batch, width))
-            or (torch.is_grad_enabled() and targets.requires_grad)):
+    if not _same_or_shared(outputs, targets) or (torch.is_grad_enabled() and targets.requires_grad):
         return _squared_errors(outputs, targets, dt)
-    errors = SquaredErrors.apply(outputs_4d, targets_4d, float(dt))
-    return errors if batched else errors.squeeze(0)
+    if outputs.dim() == 4:
+        return SquaredErrors.apply(outputs, targets, float(dt))
+    return SquaredErrors.apply(outputs.unsqueeze(1), targets.unsqueeze(1), float(dt)).squeeze(0)
 
 
 def _squared_errors(outputs, targets, dt):
@@ -78,9 +74,15 @@ def check_cross_entropy_activation(activation: Activation) -> None:
             f"but {activation!r} maps into ({low:g}, {high:g}); use activation 'sigmoid' or the MSE loss")
 
 
+def _same_or_shared(outputs: torch.Tensor, targets: torch.Tensor) -> bool:
+    """Targets of the outputs' own shape, or (T, 1, B, n) shared by K networks (T, K, B, n):
+    the layouts :class:`SquaredErrors` takes."""
+    shared = outputs.shape[:1] + (1,) + outputs.shape[2:] if outputs.dim() == 4 else outputs.shape
+    return outputs.dim() in (3, 4) and targets.shape in (outputs.shape, shared)
+
+
 def _check_shapes(outputs: torch.Tensor, targets: torch.Tensor) -> None:
-    shared = outputs.shape[:1] + (1,) + outputs.shape[2:] if outputs.dim() == 4 else None
-    if outputs.dim() in (3, 4) and targets.shape in (outputs.shape, shared):
+    if _same_or_shared(outputs, targets):
         return  # the common cases, without torch.broadcast_shapes (tens of µs)
     try:
         fits = outputs.dim() in (3, 4) and torch.broadcast_shapes(outputs.shape, targets.shape) == outputs.shape

@@ -133,11 +133,15 @@ class LeakyRNN(nn.Module):
         """W with the input rows cut (and ``connectivity`` multiplied in, for dropout)."""
         weight = self.W * self.trainable_neurons.unsqueeze(1).to(self.W.dtype)
         if connectivity is not None:
-            if connectivity.shape != weight.shape:
-                raise ValueError(f"connectivity must have shape {tuple(weight.shape)}, "
-                                 f"got {tuple(connectivity.shape)}")
-            weight = weight * connectivity.to(weight.dtype)
+            weight = weight * self._checked_connectivity(connectivity)
         return weight
+
+    def _checked_connectivity(self, connectivity: torch.Tensor) -> torch.Tensor:
+        """A dropout mask (N, N) in W's dtype; any other shape is refused."""
+        if connectivity.shape != self.W.shape:
+            raise ValueError(f"connectivity must have shape {tuple(self.W.shape)}, "
+                             f"got {tuple(connectivity.shape)}")
+        return connectivity.to(self.W.dtype)
 
     @staticmethod
     def stacked_parameters(networks: list["LeakyRNN"], connectivities=None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -147,12 +151,9 @@ class LeakyRNN(nn.Module):
         weights = torch.stack([network.W for network in networks])
         weight = weights * first.trainable_neurons.unsqueeze(1).to(weights.dtype)
         if connectivities is not None and any(c is not None for c in connectivities):
-            masks = []
-            for network, connectivity in zip(networks, connectivities):
-                if connectivity is not None and connectivity.shape != network.W.shape:
-                    raise ValueError(f"connectivity must have shape {tuple(network.W.shape)}, "
-                                     f"got {tuple(connectivity.shape)}")
-                masks.append(torch.ones_like(network.W) if connectivity is None else connectivity.to(weights.dtype))
+            masks = [torch.ones_like(network.W) if connectivity is None
+                     else network._checked_connectivity(connectivity)
+                     for network, connectivity in zip(networks, connectivities)]
             weight = weight * torch.stack(masks)
         taus = torch.stack([network.tau for network in networks])
         floors = taus.new_tensor([network.tau_min for network in networks]).unsqueeze(1)
