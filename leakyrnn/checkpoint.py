@@ -34,9 +34,24 @@ def atomic_writer(path: str | os.PathLike):
 
 
 def save_atomically(payload, path: str | os.PathLike) -> None:
-    """``torch.save`` ``payload`` to ``path`` through a temporary file and a rename."""
+    """``torch.save`` ``payload`` to ``path`` through a temporary file and a rename.
+
+    A tensor that views part of a larger one (a network of a population, whose
+    parameters are rows of stacked tensors) is saved as a copy of that part:
+    ``torch.save`` would write the whole storage.
+    """
     with atomic_writer(path) as file:
-        torch.save(payload, file)
+        torch.save(_compact(payload), file)
+
+
+def _compact(value):
+    if isinstance(value, torch.Tensor):
+        return value.clone() if value.untyped_storage().nbytes() > value.nbytes else value
+    if isinstance(value, dict):
+        return {key: _compact(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_compact(item) for item in value]
+    return value
 
 
 class CheckpointError(ValueError):

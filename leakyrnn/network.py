@@ -143,22 +143,6 @@ class LeakyRNN(nn.Module):
                              f"got {tuple(connectivity.shape)}")
         return connectivity.to(self.W.dtype)
 
-    @staticmethod
-    def stacked_parameters(networks: list["LeakyRNN"], connectivities=None) -> tuple[torch.Tensor, torch.Tensor]:
-        """(K, N, N) and (K, N): what each network's ``effective_weight(c)`` and ``effective_tau()``
-        give, stacked, in a handful of batched ops (the K networks of one shape of a population)."""
-        first = networks[0]
-        weights = torch.stack([network.W for network in networks])
-        weight = weights * first.trainable_neurons.unsqueeze(1).to(weights.dtype)
-        if connectivities is not None and any(c is not None for c in connectivities):
-            masks = [torch.ones_like(network.W) if connectivity is None
-                     else network._checked_connectivity(connectivity)
-                     for network, connectivity in zip(networks, connectivities)]
-            weight = weight * torch.stack(masks)
-        taus = torch.stack([network.tau for network in networks])
-        floors = taus.new_tensor([network.tau_min for network in networks]).unsqueeze(1)
-        return weight, torch.where(first.trainable_neurons, taus, taus.detach()).clamp(min=floors)
-
     def effective_tau(self) -> torch.Tensor:
         """τ, detached for the input neurons and floored at τ_min as a safety net."""
         tau = torch.where(self.trainable_neurons, self.tau, self.tau.detach())

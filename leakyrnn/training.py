@@ -34,11 +34,11 @@ from tqdm import tqdm
 from .checkpoint import CheckpointError, load_checkpoint, save_atomically
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
-from .functional import leaky_integrator
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
 from .network import LeakyRNN
 from .optim import DeltaBarDelta, Momentum
 from .plots import plot_outputs
+from .population import Population
 from .regularization import add_weight_penalty_grad_
 from .tasks import SequenceTask
 
@@ -232,21 +232,16 @@ class Run:
     def training_mask(self, epoch: int) -> torch.Tensor | None:
         return None if self.dropout is None else self.dropout.training_mask(epoch).to(self.config.device)
 
-    def step(self, loss: float, connectivity, n_steps: int) -> None:
-        """Regularise and clip the gradient the backward left, then take one step.
+    def adjusts_gradient(self) -> bool:
+        return bool(self.config.l1 or self.config.l2 or self.config.clip_norm is not None)
 
-        ``loss`` is this epoch's error, the value the closure hands the optimizer
-        (delta-bar-delta reads it).
-        """
+    def adjust_gradient(self, n_steps: int) -> None:
+        """Regularise (3.16), (3.18) and clip the gradient the backward left, before the step."""
         config, network = self.config, self.network
         if config.l1 or config.l2:
-            add_weight_penalty_grad_(network.W, config.l1, config.l2, n_steps)  # (3.16), (3.18)
+            add_weight_penalty_grad_(network.W, config.l1, config.l2, n_steps)
         if config.clip_norm is not None:
             clip_parameter_grad_norm_(network.parameters(), config.clip_norm)
-        frozen = (contextlib.nullcontext() if connectivity is None
-                  else keep_frozen(connectivity, network.W, network.tau))
-        with frozen:
-            self.optimizer.step(lambda: loss)  # τ is then projected to τ_min (3.9) by leakyrnn.tau_floor
 
     def check_divergence(self, loss: float, epoch: int) -> None:
         """NaN/Inf, or an error above ``divergence_factor`` times the first one: stop this run."""
@@ -305,30 +300,18 @@ class Run:
         return summary
 
 
-def population_outputs(runs: list[Run], inputs, initial_outputs, connectivities) -> torch.Tensor:
-    """The outputs (T, K, B, n_output) of K networks of one shape, in one batched call.
-
-    Every network starts from the same y(0) (``initial_state(B, initial_outputs)``).
-    """
-    networks = [run.network for run in runs]
-    weight, tau = LeakyRNN.stacked_parameters(networks, connectivities)
-    first, count = networks[0], len(runs)
-    y0 = first.initial_state(inputs.shape[1], initial_outputs).expand(count, -1, -1)
-    return leaky_integrator(weight, tau, inputs.unsqueeze(1).expand(-1, count, -1, -1), y0, first.dt,
-                            first.activation, first.grad_threshold, output_start=first.output_slice.start,
-                            segment_length=first.segment_length)
-
-
 @torch.no_grad()
-def population_scores(runs: list[Run], task: SequenceTask) -> list[dict]:
-    """Every run's outputs and per-pattern errors (2.16) on both sets, for each evaluation mask."""
-    scores = [{} for _ in runs]
-    for suffix in runs[0].evaluation_masks:
-        masks = [run.evaluation_masks[suffix] for run in runs]
+def population_scores(population: Population, runs: list[Run], positions: list[int],
+                      task: SequenceTask) -> list[dict]:
+    """The outputs and per-pattern errors (2.16) of the runs at ``positions`` on both sets, for each
+    evaluation mask."""
+    scores = [{} for _ in positions]
+    for suffix in runs[positions[0]].evaluation_masks:
+        masks = [runs[position].evaluation_masks[suffix] for position in positions]
         for split, inputs, targets, initial in (
                 ("train", task.train_inputs, task.train_targets, task.train_initial_outputs),
                 ("test", task.test_inputs, task.test_targets, task.test_initial_outputs)):
-            outputs = population_outputs(runs, inputs, initial, masks)
+            outputs = population.outputs(positions, inputs, initial, masks)
             for k, run_scores in enumerate(scores):
                 run_scores[split + suffix] = (outputs[:, k], pattern_errors(outputs[:, k], targets, task.dt))
     return scores
@@ -348,6 +331,7 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
     config = configs[0]
     task = task.to(config.device, getattr(torch, config.dtype))
     runs = [Run(c, task, logdir, resume) for c, logdir in zip(configs, logdirs)]
+    population = Population([run.network for run in runs], [run.optimizer for run in runs])
     objective = pattern_cross_entropies if config.loss == "xent" else pattern_errors
     n_steps = task.train_inputs.shape[0]
     start_epoch = min(run.start_epoch for run in runs)
@@ -356,29 +340,40 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
                desc=task.name if len(runs) == 1 else f"{task.name} x{len(runs)}",
                initial=start_epoch, total=config.epochs)
     for epoch in bar:
-        active = [run for run in runs if not run.stopped and run.start_epoch <= epoch]
+        active = [k for k, run in enumerate(runs) if not run.stopped and run.start_epoch <= epoch]
         if not active:
             break
-        connectivities = [run.training_mask(epoch) for run in active]
-        for run in active:
-            run.network.zero_grad(set_to_none=True)  # the optimizer's parameters, without its wrappers
-        outputs = population_outputs(active, task.train_inputs, task.train_initial_outputs, connectivities)
+        connectivities = [runs[k].training_mask(epoch) for k in active]
+        outputs = population.outputs(active, task.train_inputs, task.train_initial_outputs, connectivities)
         losses = objective(outputs, task.train_targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
-        losses.sum().backward()  # the networks share no parameter: one backward serves all
+        population.backward(losses.sum())
         done = epoch + 1
-        values = dict(zip(active, losses.tolist()))  # one transfer for all runs
-        for run, connectivity in zip(active, connectivities):
-            run.step(values[run], connectivity, n_steps)
-            run.epoch = done
-            run.check_divergence(values[run], epoch)
+        values = losses.tolist()  # one transfer for all runs
+        stepping, errors = [], []
+        with contextlib.ExitStack() as frozen:
+            for position, loss, connectivity in zip(active, values, connectivities):
+                run = runs[position]
+                run.epoch = done
+                run.check_divergence(loss, epoch)
+                if run.stopped:  # no step from a diverged error
+                    continue
+                if run.adjusts_gradient():
+                    population.hand_gradient(position)
+                    run.adjust_gradient(n_steps)
+                if connectivity is not None:  # what dropout cut off stays as it was
+                    frozen.enter_context(keep_frozen(connectivity, run.network.W, run.network.tau))
+                stepping.append(position)
+                errors.append(loss)
+            population.step(stepping, errors)  # the closure value: delta-bar-delta reads it
         if done % config.eval_every == 0 or done == config.epochs:
-            scored = [run for run in active if not run.stopped]
-            for run, scores in zip(scored, population_scores(scored, task) if scored else []):
-                run.record(done, values[run], scores, task)
+            loss_of = dict(zip(active, values))
+            scored = [position for position in active if not runs[position].stopped]
+            for position, scores in zip(scored, population_scores(population, runs, scored, task) if scored else []):
+                runs[position].record(done, loss_of[position], scores, task)
             if len(runs) == 1 and not runs[0].stopped:
                 bar.set_postfix(train=f"{runs[0].train_error:.4f}", test=f"{runs[0].test_error:.4f}")
         if done % config.checkpoint_every == 0:
-            for run in active:
+            for run in (runs[position] for position in active):
                 if not run.stopped:
                     run.writer.flush()
                     run.save_checkpoint(done, time.perf_counter() - started)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch.optim.optimizer import Optimizer, ParamsT
 
+from .stacked import per_network
+
 
 class DeltaBarDelta(Optimizer):
     r"""Per-parameter learning rates adapted by the modified delta-bar-delta rule (3.4)-(3.10).
@@ -53,6 +55,9 @@ class DeltaBarDelta(Optimizer):
 
     State per parameter: ``state[p]["lr"]``, the current rates c (same shape as
     p, for logging); ``state[p]["bar_grad"]``, ḡ of the last step.
+
+    :meth:`stacked_update_` takes the steps of K optimizers of K networks of one
+    shape at once (:mod:`leakyrnn.optim.stacked`).
     """
 
     def __init__(
@@ -90,29 +95,49 @@ class DeltaBarDelta(Optimizer):
         if loss is None:
             raise RuntimeError("DeltaBarDelta.step: the closure returned None; it must return the error E")
         error = float(loss)
-        if not error >= 0.0:
-            raise ValueError(f"DeltaBarDelta.step: the error E returned by the closure must be >= 0, got {error}")
-
         for group in self.param_groups:
-            capped_error = error if group["error_cap"] is None else min(error, group["error_cap"])
-            increase = group["lam"] * capped_error  # K (3.10)
+            increase = group["lam"] * _checked_error(error, group["error_cap"])  # K (3.10)
             phi, theta = group["phi"], group["theta"]
             for p in group["params"]:
                 if p.grad is None:
                     continue
                 if p.grad.is_sparse:
                     raise RuntimeError("DeltaBarDelta does not support sparse gradients")
-                grad = p.grad
                 state = self.state[p]
                 if not state:
-                    state["lr"] = torch.full_like(p, group["lr"], memory_format=torch.preserve_format)
-                    state["bar_grad"] = torch.zeros_like(p, memory_format=torch.preserve_format)  # ḡ(0) = 0
-                rates, bar_grad = state["lr"], state["bar_grad"]
-
-                agreement = bar_grad * grad  # ḡ(t-1) g(t), the sign test of (3.8)-(3.9)
-                grows, shrinks = agreement > 0, agreement < 0
-                rates[grows] += increase  # c += K
-                rates[shrinks] -= phi * rates[shrinks]  # c -= φ c
-                p.addcmul_(rates, grad, value=-1.0)  # (3.4)-(3.5)
-                bar_grad.lerp_(grad, 1.0 - theta)  # ḡ(t) = (1 - θ) g(t) + θ ḡ(t-1)
+                    state.update(self.initial_state(p, group))
+                delta_bar_delta_update_(p, p.grad, state["lr"], state["bar_grad"], increase, phi, 1.0 - theta)
         return loss
+
+    @staticmethod
+    def initial_state(parameter: torch.Tensor, group: dict) -> dict:
+        return {"lr": torch.full_like(parameter, group["lr"], memory_format=torch.preserve_format),
+                "bar_grad": torch.zeros_like(parameter, memory_format=torch.preserve_format)}  # ḡ(0) = 0
+
+    @staticmethod
+    def stacked_update_(params, grads, states, groups, errors) -> None:
+        """The steps of K optimizers at once: ``params[i]`` stacks the K networks' i-th parameter,
+        ``errors[k]`` is network k's error E."""
+        increases = [group["lam"] * _checked_error(error, group["error_cap"]) for group, error in zip(groups, errors)]
+        for parameter, grad, state in zip(params, grads, states):
+            delta_bar_delta_update_(parameter, grad, state["lr"], state["bar_grad"],
+                                    per_network(increases, parameter),
+                                    per_network([group["phi"] for group in groups], parameter),
+                                    per_network([1.0 - group["theta"] for group in groups], parameter))
+
+
+def _checked_error(error: float, error_cap: float | None) -> float:
+    """min(E, E_cap) (3.10), after checking that E is a number >= 0."""
+    if not error >= 0.0:
+        raise ValueError(f"DeltaBarDelta.step: the error E returned by the closure must be >= 0, got {error}")
+    return error if error_cap is None else min(error, error_cap)
+
+
+def delta_bar_delta_update_(parameter, grad, rates, bar_grad, increase, phi, grad_weight) -> None:
+    """(3.4)-(3.9) in place, with K = ``increase``, φ = ``phi`` and 1 - θ = ``grad_weight``: numbers, or
+    tensors that broadcast against ``parameter`` (a stack of networks, one value each)."""
+    agreement = bar_grad * grad  # ḡ(t-1) g(t), the sign test of (3.8)-(3.9)
+    rates.copy_(torch.where(agreement > 0, rates + increase,  # c += K
+                            torch.where(agreement < 0, rates - phi * rates, rates)))  # c -= φ c
+    parameter.addcmul_(rates, grad, value=-1.0)  # (3.4)-(3.5)
+    bar_grad.lerp_(grad, grad_weight)  # ḡ(t) = (1 - θ) g(t) + θ ḡ(t-1)

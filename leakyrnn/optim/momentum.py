@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch.optim.optimizer import Optimizer, ParamsT
 
+from .stacked import per_network
+
 
 class Momentum(Optimizer):
     r"""Gradient descent with the thesis's momentum rule (3.11)-(3.12).
@@ -33,6 +35,9 @@ class Momentum(Optimizer):
         momentum: the momentum constant a, 0 ≤ a < 1.
 
     State per parameter: ``state[p]["delta"]``, the last step Δ(t).
+
+    :meth:`stacked_update_` takes the steps of K optimizers of K networks of one
+    shape at once (:mod:`leakyrnn.optim.stacked`).
     """
 
     def __init__(self, params: ParamsT, lr: float, momentum: float) -> None:
@@ -58,8 +63,29 @@ class Momentum(Optimizer):
                     raise RuntimeError("Momentum does not support sparse gradients")
                 state = self.state[p]
                 if not state:
-                    state["delta"] = torch.zeros_like(p, memory_format=torch.preserve_format)  # Δ(0) = 0
-                delta = state["delta"]
-                delta.mul_(momentum).add_(p.grad, alpha=-(1.0 - momentum) * learning_constant)  # (3.11)
-                p.add_(delta)
+                    state.update(self.initial_state(p, group))
+                momentum_update_(p, p.grad, state["delta"], momentum, -(1.0 - momentum) * learning_constant)
         return loss
+
+    @staticmethod
+    def initial_state(parameter: torch.Tensor, group: dict) -> dict:
+        return {"delta": torch.zeros_like(parameter, memory_format=torch.preserve_format)}  # Δ(0) = 0
+
+    @staticmethod
+    def stacked_update_(params, grads, states, groups, errors) -> None:
+        """The steps of K optimizers at once: ``params[i]`` stacks the K networks' i-th parameter."""
+        for parameter, grad, state in zip(params, grads, states):
+            momentum = per_network([group["momentum"] for group in groups], parameter)
+            factor = per_network([-(1.0 - group["momentum"]) * group["lr"] for group in groups], parameter)
+            momentum_update_(parameter, grad, state["delta"], momentum, factor)
+
+
+def momentum_update_(parameter, grad, delta, momentum, step_factor) -> None:
+    """(3.11)-(3.12) in place: Δ ← a Δ + f g with f = -(1 - a) c, then p ← p + Δ.
+
+    ``momentum`` (a) and ``step_factor`` (f) are numbers, or tensors that broadcast
+    against ``parameter`` (a stack of networks, one value each); either way the
+    product f g is fused into the sum, as ``add_(g, alpha=f)`` fuses it.
+    """
+    delta.mul_(momentum).addcmul_(grad, torch.as_tensor(step_factor, dtype=grad.dtype, device=grad.device))
+    parameter.add_(delta)
