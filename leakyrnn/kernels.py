@@ -31,7 +31,11 @@ threading threshold at the thesis's sizes.
   :mod:`leakyrnn.functional`'s loops) and run them one after the other inside the
   compiled loop, each exactly as it would run alone; a single network is K = 1.
   :func:`set_num_threads` (default 1, or ``LEAKYRNN_THREADS``) splits the K networks
-  over that many threads, with the same results.
+  over that many threads, with the same results: numba's own threads (``parallel=True``,
+  OpenMP or TBB) where its threading layer is safe to enter from several threads,
+  else plain threads of ours.  GNU OpenMP does not survive a ``fork``: a process that
+  split its networks must not fork children that do it again (torchrun's processes
+  are not forks).
 - The forward's trajectories come from a small pool of buffers (:func:`_empty`), reused
   once no tensor refers to them: a training loop does not page-fault fresh memory every
   epoch.  The pool keeps up to ``_POOL_SIZE`` buffers alive between calls.
@@ -52,6 +56,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import queue
 import sys
 import threading
 import warnings
@@ -83,7 +88,7 @@ def _threads_from_environment() -> int:
 
 
 _state = {"compiled": None, "import_failed": False, "enabled": True, "save_sigmoid": True,
-          "threads": _threads_from_environment()}
+          "threads": _threads_from_environment(), "numba_threads": True}
 
 # Constants of the exp below (fdlibm's split of ln 2: n * _LN2_HI is exact for |n| < 2^20).
 _LOG2E = 1.4426950408889634
@@ -356,10 +361,13 @@ def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, si
                 states_flat[k + 1, m] = d - diff * (1.0 - am)
 
 
+prange = range  # numba.prange once numba is imported: a plain range but where compiled parallel
+
+
 def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
                   store_sigmoid, code, scale):
     """K networks, one after the other: ``weight_t[j]`` = W_jᵀ, ``inputs[:, j]``, ``states[j]`` ..."""
-    for j in range(weight_t.shape[0]):
+    for j in prange(weight_t.shape[0]):
         _forward_network(weight_t[j], a[j], inputs[:, j], states[j], pre_activations[j], store_pre,
                          sigmoid[j], store_sigmoid, code, scale)
 
@@ -456,7 +464,7 @@ def _backward_loop(weight, tau, dt, inputs, states, pre_activations, sigmoid, ha
                    grad_outputs, have_outputs, output_start, code, scale, threshold,
                    use_threshold, normalise_initial, chunk, z, grad_weight, grad_tau, grad_inputs):
     """K networks, one after the other (each exactly as it would run alone)."""
-    for j in range(weight.shape[0]):
+    for j in prange(weight.shape[0]):
         _backward_network(weight[j], tau[j], dt, inputs[:, j], states[j], pre_activations[j],
                           sigmoid[j], have_sigmoid, grad_outputs[:, j], have_outputs, output_start,
                           code, scale, threshold, use_threshold, normalise_initial, chunk, z[j],
@@ -523,6 +531,7 @@ def _compile_lazily():
     if sys.byteorder != "little":  # _gemm_args packs characters into an int32
         raise ImportError("the compiled loops assume a little-endian machine")
     module = globals()
+    module["prange"] = numba.prange
     for name, routine in (("_blas_dgemm", "dgemm"), ("_blas_sgemm", "sgemm")):
         symbol = "leakyrnn_" + routine  # resolved by name, so the cached machine code stays valid
         llvmlite.binding.add_symbol(symbol, get_cython_function_address("scipy.linalg.cython_blas", routine))
@@ -540,6 +549,33 @@ def _compile_lazily():
     _state["compiled"] = compiled
 
 
+def _probe(out):
+    for j in prange(out.shape[0]):
+        out[j] = j
+
+
+def _parallel_loops():
+    """The batched loops compiled with ``parallel=True``, splitting the networks over numba's
+    threads, or None where numba's threading layer is not safe to enter from several
+    threads at once (its "workqueue" layer, without OpenMP or TBB); compiled on first use."""
+    if "loops" not in _parallel:
+        with _lock:
+            if "loops" not in _parallel:
+                import numba
+
+                numba.njit(parallel=True)(_probe)(np.zeros(2))  # picks numba's threading layer
+                loops = None
+                if numba.threading_layer() in ("omp", "tbb"):
+                    # Not cached: numba's cache would not tell these from the serial loops.
+                    options = dict(parallel=True, nogil=True, error_model="numpy", fastmath={"contract"})
+                    loops = {name: numba.njit(**options)(globals()[name]) for name in _NETWORK_AXES}
+                _parallel["loops"] = loops
+    return _parallel["loops"]
+
+
+_parallel: dict = {}
+
+
 # The network axis of every argument of the batched loops (None: shared by all networks).
 # K networks are independent, so a call splits them over up to get_num_threads() threads
 # (the loops release the GIL); each network runs exactly as it would alone.  Not torch's
@@ -549,19 +585,58 @@ _NETWORK_AXES = {
     "_backward_loop": (0, 0, None, 1, 0, 0, 0, None, 1, None, None, None, None, None, None, None, None,
                        0, 0, 0, 1),
 }
-_workers = {"threads": 0, "executor": None}
+class _Workers:
+    """``count`` daemon threads running the shares they are handed (the calling thread takes one too).
+
+    Plain threads and ``queue.SimpleQueue`` (a hand-over costs ~5 µs) rather than a
+    ``ThreadPoolExecutor``, whose futures cost ~85 µs per round trip here — at K = 24
+    figure-8 networks a tenth of a whole batched forward.
+    """
+
+    def __init__(self, count: int):
+        self.count = count
+        self.tasks = queue.SimpleQueue()
+        for index in range(count):
+            threading.Thread(target=self._serve, name=f"leakyrnn-kernels-{index}", daemon=True).start()
+
+    def _serve(self) -> None:
+        while (task := self.tasks.get()) is not None:
+            function, args, replies = task
+            try:
+                function(*args)
+                replies.put(None)
+            except BaseException as error:  # handed to the caller, which raises it
+                replies.put(error)
+
+    def run(self, function, shares) -> None:
+        """``function(*share)`` for every share, the first on this thread; raise what any raised."""
+        replies = queue.SimpleQueue()
+        for share in shares[1:]:
+            self.tasks.put((function, share, replies))
+        errors = []
+        try:
+            function(*shares[0])
+        except BaseException as error:
+            errors.append(error)
+        errors += [error for error in (replies.get() for _ in shares[1:]) if error is not None]
+        if errors:
+            raise errors[0]
+
+    def stop(self) -> None:
+        for _ in range(self.count):
+            self.tasks.put(None)
 
 
-def _executor(threads: int):
-    """The worker threads (threads - 1 of them: the calling thread takes a share too)."""
-    if _workers["threads"] != threads:
-        import concurrent.futures
+_workers: dict[int, _Workers] = {}  # at most one entry: threads → its workers
 
-        if _workers["executor"] is not None:
-            _workers["executor"].shutdown(wait=True)
-        _workers["executor"] = concurrent.futures.ThreadPoolExecutor(threads - 1, "leakyrnn-kernels")
-        _workers["threads"] = threads
-    return _workers["executor"]
+
+def _workers_for(threads: int) -> _Workers:
+    if threads not in _workers:
+        for old in _workers.values():
+            old.stop()
+        _workers.clear()
+        _workers[threads] = _Workers(threads - 1)
+    return _workers[threads]
 
 
 def _networks(array, axis, first, last):
@@ -571,22 +646,30 @@ def _networks(array, axis, first, last):
 
 
 def _call(function, name, args) -> None:
-    """``function(*args)``, its K networks split over up to :func:`get_num_threads` threads."""
+    """``function(*args)``, its K networks split over up to :func:`get_num_threads` threads.
+
+    The split runs on numba's own threads (OpenMP or TBB; a hand-over costs a few µs)
+    where its threading layer allows, else on :class:`_Workers`.
+    """
     axes = _NETWORK_AXES.get(name)
     count = args[0].shape[0]  # K: every batched loop takes the weights first
     threads = min(count, _state["threads"]) if axes else 1
     if threads <= 1:
         function(*args)
         return
+    parallel = _parallel_loops() if _state["numba_threads"] else None
+    if parallel is not None:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        parallel[name](*args)
+        return
     bounds = [count * share // threads for share in range(threads + 1)]
     shares = [[_networks(arg, axis, bounds[t], bounds[t + 1]) for arg, axis in zip(args, axes)]
               for t in range(threads)]
     with _lock:
-        executor = _executor(threads)
-    others = [executor.submit(function, *share) for share in shares[1:]]
-    function(*shares[0])  # this thread takes the first share
-    for other in others:
-        other.result()
+        workers = _workers_for(threads)
+    workers.run(function, shares)
 
 
 def _run(name, *args) -> bool:

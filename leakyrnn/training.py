@@ -312,8 +312,9 @@ def population_scores(population: Population, runs: list[Run], positions: list[i
                 ("train", task.train_inputs, task.train_targets, task.train_initial_outputs),
                 ("test", task.test_inputs, task.test_targets, task.test_initial_outputs)):
             outputs = population.outputs(positions, inputs, initial, masks)
+            errors = pattern_errors(outputs, targets.unsqueeze(1), task.dt)  # (K, B)
             for k, run_scores in enumerate(scores):
-                run_scores[split + suffix] = (outputs[:, k], pattern_errors(outputs[:, k], targets, task.dt))
+                run_scores[split + suffix] = (outputs[:, k], errors[k])
     return scores
 
 

@@ -97,24 +97,38 @@ def test_shapes_are_checked():
         leaky_integrator(weight, tau, inputs, y0, 0.3, activation, output_start=N)
 
 
+@pytest.mark.parametrize("numba_threads", [True, False], ids=["numba-threads", "worker-pool"])
 @pytest.mark.parametrize("threads", [2, 3])
-def test_networks_split_over_threads_give_the_same_bits(threads):
+def test_networks_split_over_threads_give_the_same_bits(threads, numba_threads):
     """A batched call's K networks run on several threads exactly as on one."""
     weight, tau, inputs, y0 = _networks(3, count=5)
     activation = get_activation("sigmoid")
     generator = torch.Generator().manual_seed(4)
     grad_outputs = torch.randn(STEPS, 5, BATCH, N - OUTPUT_START, generator=generator, dtype=DOUBLE)
     grad_final = torch.randn(5, BATCH, N, generator=generator, dtype=DOUBLE)
-    previous = kernels.set_num_threads(1)
+    previous, kernels._state["numba_threads"] = kernels.set_num_threads(1), numba_threads
     try:
         alone = _run(weight, tau, inputs, y0, activation, 0.3, grad_outputs, grad_final)
         kernels.set_num_threads(threads)
         split = _run(weight, tau, inputs, y0, activation, 0.3, grad_outputs, grad_final)
-        assert not kernels.available() or kernels._workers["threads"] == threads  # it did split
+        if kernels.available():  # it did split, the way asked for
+            if numba_threads and kernels._parallel_loops() is None:
+                pytest.skip("numba has no thread-safe threading layer here (OpenMP or TBB)")
+            assert numba_threads or threads in kernels._workers
     finally:
         kernels.set_num_threads(previous)
+        kernels._state["numba_threads"] = True
     for actual, expected in zip(split, alone):
         assert torch.equal(actual, expected)
+
+
+def test_an_error_on_a_worker_thread_reaches_the_caller():
+    def fail_on(flag):
+        if flag:
+            raise RuntimeError("share 1 failed")
+
+    with pytest.raises(RuntimeError, match="share 1 failed"):
+        kernels._workers_for(2).run(fail_on, [(False,), (True,)])
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
