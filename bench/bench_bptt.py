@@ -31,6 +31,7 @@ import argparse
 import gc
 import os
 import platform
+import random
 import statistics
 import sys
 import time
@@ -129,7 +130,8 @@ def with_kernels(flag, function):
 
 
 def measure(variants, repeats, synchronize=None, min_time=0.02):
-    """Median seconds per call of every variant; the variants take turns within each repeat.
+    """Median seconds per call of every variant; the variants take turns within each repeat,
+    in an order shuffled anew for every repeat.
 
     A fast variant runs several calls per repeat (until ``min_time``) so the timer and
     scheduler noise stay small against it, after one untimed call that warms the caches
@@ -157,8 +159,12 @@ def measure(variants, repeats, synchronize=None, min_time=0.02):
 
 
 def _take_turns(variants, calls, repeats, synchronize, samples):
+    order = random.Random(0)
     for _ in range(repeats):
-        for name, function in variants.items():
+        # A new order every repeat: the variant after the torch loops runs ~6 % slower (its
+        # warm-up call does not undo all they leave behind), and that must not always be the same one.
+        for name in order.sample(list(variants), len(variants)):
+            function = variants[name]
             function()  # untimed: the caches and the heap are this variant's, not the previous one's
             if synchronize:
                 synchronize()

@@ -3,8 +3,9 @@
 One epoch is a forward and backward pass over every training pattern as one
 batch and one optimizer step (SPEC §2).  :func:`fit_population` trains several
 networks of the same shape together — a grid's runs, each with its own
-settings, optimizer state, curves and files — in one batched forward and
-backward per epoch; :func:`fit` is the population of one.  Every ``eval_every`` epochs the whole
+settings, optimizer state, curves and files — in one batched forward,
+backward and step per epoch (:class:`~leakyrnn.population.Population`);
+:func:`fit` is the population of one.  Every ``eval_every`` epochs the whole
 network is scored on the training and the test set with the error (2.16) — the
 curves stay in that error whatever the training cost — and each pattern's error
 is logged; every ``plot_every`` epochs a figure of outputs against targets.
@@ -244,12 +245,13 @@ class Run:
             clip_parameter_grad_norm_(network.parameters(), config.clip_norm)
 
     def check_divergence(self, loss: float, epoch: int) -> None:
-        """NaN/Inf, or an error above ``divergence_factor`` times the first one: stop this run."""
+        """NaN/Inf, or an error above ``divergence_factor`` times the first one: stop this run
+        (before this epoch's step: the weights stay those that gave the error)."""
         if self.best["initial_error"] is None:
             self.best["initial_error"] = loss
         if not (math.isfinite(loss) and loss <= self.config.divergence_factor * self.best["initial_error"]):
             self.diverged = self.stopped = True
-            self.epoch = epoch  # the step of this epoch went wrong
+            self.epoch = epoch  # this epoch's step is not taken
 
     def save_checkpoint(self, epoch: int, seconds: float) -> None:
         save_atomically({"config": asdict(self.config), "model": self.network.state_dict(),
