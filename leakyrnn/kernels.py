@@ -59,6 +59,7 @@ import os
 import queue
 import sys
 import threading
+import types
 import warnings
 import weakref
 
@@ -566,14 +567,24 @@ def _parallel_loops():
                 numba.njit(parallel=True)(_probe)(np.zeros(2))  # picks numba's threading layer
                 loops = None
                 if numba.threading_layer() in ("omp", "tbb"):
-                    # Not cached: numba's cache would not tell these from the serial loops.
-                    options = dict(parallel=True, nogil=True, error_model="numpy", fastmath={"contract"})
-                    loops = {name: numba.njit(**options)(globals()[name]) for name in _NETWORK_AXES}
+                    options = dict(parallel=True, cache=True, nogil=True, error_model="numpy",
+                                   fastmath={"contract"})
+                    loops = {name: numba.njit(**options)(_renamed(globals()[name], name + "_parallel"))
+                             for name in _NETWORK_AXES}
                 _parallel["loops"] = loops
     return _parallel["loops"]
 
 
 _parallel: dict = {}
+
+
+def _renamed(function, name: str):
+    """``function`` under another name: numba's on-disk cache tells functions apart by name
+    (and line), so the parallel compilation of a loop must not carry the serial one's."""
+    copy = types.FunctionType(function.__code__, function.__globals__, name, function.__defaults__,
+                              function.__closure__)
+    copy.__qualname__ = name
+    return copy
 
 
 # The network axis of every argument of the batched loops (None: shared by all networks).

@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import json
 import math
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+import PIL.Image
 import torch
 from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
@@ -38,7 +40,7 @@ from .dropout import GroupAlternation, RandomIsolation, keep_frozen
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
 from .network import LeakyRNN
 from .optim import DeltaBarDelta, Momentum
-from .plots import plot_outputs
+from .plots import OutputsFigure
 from .population import Population
 from .regularization import add_weight_penalty_grad_
 from .tasks import SequenceTask
@@ -170,6 +172,16 @@ def log_scalars(writer: SummaryWriter, values: dict[str, float], step: int) -> N
     writer._get_file_writer().add_summary(summary, step)
 
 
+def log_image(writer: SummaryWriter, tag: str, image, step: int) -> None:
+    """An (H, W, 3) uint8 image as a TensorBoard image, PNG at zlib's fastest level (half of
+    ``add_image``'s ~30 ms for a figure of eight panels, for files ~1 % larger)."""
+    buffer = io.BytesIO()
+    PIL.Image.fromarray(image).save(buffer, format="PNG", compress_level=1)
+    encoded = Summary.Image(height=image.shape[0], width=image.shape[1], colorspace=3,
+                            encoded_image_string=buffer.getvalue())
+    writer._get_file_writer().add_summary(Summary(value=[Summary.Value(tag=tag, image=encoded)]), step)
+
+
 class CurveFile:
     """``curves.csv``: one row per evaluation; on resume, rows past the checkpoint are dropped."""
 
@@ -199,7 +211,8 @@ def read_curves(path: Path) -> dict[str, list[float]]:
 class Run:
     """One network of a population: its settings, optimizer, dropout, files and best results."""
 
-    def __init__(self, config: TrainConfig, task: SequenceTask, logdir: Path, resume: bool):
+    def __init__(self, config: TrainConfig, task: SequenceTask, logdir: Path, resume: bool,
+                 figures: dict | None = None):
         self.config, self.logdir = config, Path(logdir)
         self.logdir.mkdir(parents=True, exist_ok=True)
         self.network = build_network(config, task)
@@ -216,6 +229,8 @@ class Run:
         self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch if resume else None)
         self.train_error = self.test_error = math.nan
         self.final_errors: dict[str, float] = {}  # "train", "test" (and "test_upper_half", … for groups)
+        # Per split, laid out at the first plot; a population's runs share them (one task).
+        self.figures: dict[str, OutputsFigure] = {} if figures is None else figures
         self.epoch, self.stopped = self.start_epoch, self.diverged
 
     def _load(self, config: TrainConfig) -> None:
@@ -282,9 +297,10 @@ class Run:
         if self.config.plot_every and (done % self.config.plot_every == 0 or done == self.config.epochs):
             for split, targets, labels in (("train", task.train_targets, task.train_labels),
                                            ("test", task.test_targets, task.test_labels)):
-                figure = plot_outputs(scores[split][0], targets, labels, task.output_names, task.dt,
-                                      f"{task.name} {split}, epoch {done}")
-                self.writer.add_figure(f"outputs/{split}", figure, done)
+                if split not in self.figures:
+                    self.figures[split] = OutputsFigure(targets, labels, task.output_names, task.dt)
+                image = self.figures[split].image(scores[split][0], f"{task.name} {split}, epoch {done}")
+                log_image(self.writer, f"outputs/{split}", image, done)
 
     def finish(self, wall_time: float, population_size: int) -> dict:
         self.writer.close()
@@ -333,7 +349,8 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
                          "dt, grad_threshold, segment_length, loss, dtype, device and logging intervals")
     config = configs[0]
     task = task.to(config.device, getattr(torch, config.dtype))
-    runs = [Run(c, task, logdir, resume) for c, logdir in zip(configs, logdirs)]
+    figures = {}  # the runs' outputs figures, drawn one after another
+    runs = [Run(c, task, logdir, resume, figures) for c, logdir in zip(configs, logdirs)]
     population = Population([run.network for run in runs], [run.optimizer for run in runs])
     objective = pattern_cross_entropies if config.loss == "xent" else pattern_errors
     n_steps = task.train_inputs.shape[0]

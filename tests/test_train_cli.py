@@ -1,11 +1,13 @@
 """train.py end to end on a short run: curves, summary.json, checkpoint.pt, clear flag errors."""
 
+import io
 import json
 import math
 import subprocess
 import sys
 from pathlib import Path
 
+import PIL.Image
 import pytest
 import torch
 
@@ -124,3 +126,7 @@ def test_tensorboard_holds_the_curves_and_each_patterns_error(tmp_path):
     assert last.step == 20 and last.value == pytest.approx(summary["final_train_error"], rel=1e-6)
     pattern = min(tag for tag in tags if tag.startswith("pattern_error/test/"))
     assert [event.step for event in events.Scalars(pattern)] == [10, 20]
+    images = events.Images("outputs/test")  # plotted at the last epoch (plot_every > epochs)
+    assert [image.step for image in images] == [20] and (images[0].width, images[0].height) == (1280, 560)
+    picture = PIL.Image.open(io.BytesIO(images[0].encoded_image_string))
+    assert picture.size == (1280, 560) and picture.convert("L").getextrema() == (0, 255)  # a drawing
