@@ -15,6 +15,7 @@ makes a grid.  --resume continues the run (or grid) in --logdir.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import fields, replace
 from pathlib import Path
@@ -122,9 +123,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
     parser.add_argument("--population", type=positive_int, default=32,
                         help="a grid trains up to this many runs of the same shape as one batch (1: one by one)")
-    parser.add_argument("--threads", type=positive_int, default=kernels.get_num_threads(),
+    parser.add_argument("--threads", type=positive_int, default=default_threads(),
                         help="threads a population's kernels split its networks over; the results do not "
-                             "depend on it (default 1, or LEAKYRNN_THREADS)")
+                             "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
+                             "shared among torchrun's ranks on the machine)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.resume and args.logdir is None:
@@ -180,6 +182,14 @@ def report(summary: dict, logdir: Path) -> None:
           f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch; training error "
           f"{summary['final_train_error']:.4f} (best {summary['best_train_error']:.4f}), test error "
           f"{summary['final_test_error']:.4f} (best {summary['best_test_error']:.4f})")
+
+
+def default_threads() -> int:
+    """LEAKYRNN_THREADS if set, else this process's cores divided among torchrun's local ranks."""
+    if os.environ.get("LEAKYRNN_THREADS", "").strip():
+        return kernels.get_num_threads()
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return max(1, cores // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
 
 
 def main(argv=None) -> int:

@@ -3,6 +3,7 @@
 import io
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -130,3 +131,14 @@ def test_tensorboard_holds_the_curves_and_each_patterns_error(tmp_path):
     assert [image.step for image in images] == [20] and (images[0].width, images[0].height) == (1280, 560)
     picture = PIL.Image.open(io.BytesIO(images[0].encoded_image_string))
     assert picture.size == (1280, 560) and picture.convert("L").getextrema() == (0, 255)  # a drawing
+
+
+def test_default_threads_are_the_cores_shared_among_local_ranks(monkeypatch):
+    monkeypatch.delenv("LEAKYRNN_THREADS", raising=False)
+    monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
+    cores = train.default_threads()
+    assert cores == len(os.sched_getaffinity(0))
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", "2")
+    assert train.default_threads() == max(1, cores // 2)
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", str(4 * cores))
+    assert train.default_threads() == 1
