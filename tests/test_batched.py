@@ -122,6 +122,33 @@ def test_networks_split_over_threads_give_the_same_bits(threads, numba_threads):
         assert torch.equal(actual, expected)
 
 
+@pytest.mark.parametrize("numba_threads", [True, False], ids=["numba-threads", "worker-pool"])
+def test_split_calls_from_several_python_threads_at_once(numba_threads):
+    """Two Python threads, each running batched calls split over threads, get their own right bits."""
+    import concurrent.futures
+
+    activation = get_activation("sigmoid")
+    problems = [_networks(seed, count=4) for seed in (5, 6)]
+    generator = torch.Generator().manual_seed(7)
+    grad_outputs = torch.randn(STEPS, 4, BATCH, N - OUTPUT_START, generator=generator, dtype=DOUBLE)
+    grad_final = torch.randn(4, BATCH, N, generator=generator, dtype=DOUBLE)
+    previous, kernels._state["numba_threads"] = kernels.set_num_threads(1), numba_threads
+    try:
+        expected = [_run(*problem, activation, None, grad_outputs, grad_final) for problem in problems]
+        kernels.set_num_threads(2)
+        with concurrent.futures.ThreadPoolExecutor(2) as pool:
+            results = [pool.submit(lambda p: [_run(*p, activation, None, grad_outputs, grad_final)
+                                              for _ in range(20)], problem) for problem in problems]
+            got = [result.result() for result in results]
+    finally:
+        kernels.set_num_threads(previous)
+        kernels._state["numba_threads"] = True
+    for runs, alone in zip(got, expected):
+        for run in runs:
+            for actual, wanted in zip(run, alone):
+                assert torch.equal(actual, wanted)
+
+
 def test_an_error_on_a_worker_thread_reaches_the_caller():
     def fail_on(flag):
         if flag:
