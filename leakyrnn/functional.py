@@ -113,19 +113,14 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
     @staticmethod
     def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold, output_start):
         ctx.single = weight.dim() == 2
-        if ctx.single:  # the case K = 1
-            weight, tau, y0 = weight.unsqueeze(0), tau.unsqueeze(0), y0.unsqueeze(0)
-            inputs = inputs.unsqueeze(1)
+        weight, tau, inputs, y0 = _with_network_axis(weight, tau, inputs, y0)
         states, pre_activations, ctx.kernel_saved, ctx.use_kernel = trajectories(
             weight, dt / tau, inputs, y0, activation)
         ctx.save_for_backward(weight, tau, inputs, states, pre_activations)
         ctx.dt, ctx.activation, ctx.grad_threshold = dt, activation, grad_threshold
         ctx.output_start = output_start
         ctx.set_materialize_grads(False)  # an unused output's gradient stays None
-        outputs, final = states[1:, ..., output_start:], states[-1]
-        if ctx.single:
-            return outputs.squeeze(1), final.squeeze(0)
-        return outputs, final
+        return _seen_states(states, output_start, ctx.single)
 
     @staticmethod
     def backward(ctx, grad_outputs, grad_final):
@@ -139,6 +134,31 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
         if ctx.single:
             grads = [g.squeeze(dim) for g, dim in zip(grads, (0, 0, 1, 0))]
         return (*grads, None, None, None, None)
+
+
+def _with_network_axis(weight, tau, inputs, y0):
+    """A single network's arguments as the case K = 1 of the batched form (K networks pass as they are)."""
+    if weight.dim() == 2:
+        return weight.unsqueeze(0), tau.unsqueeze(0), inputs.unsqueeze(1), y0.unsqueeze(0)
+    return weight, tau, inputs, y0
+
+
+def _seen_states(states, output_start, single):
+    """What the caller sees of y(0..T): y(1..T) of the neurons ``output_start:``, and y(T)."""
+    outputs, final = states[1:, ..., output_start:], states[-1]
+    return (outputs.squeeze(1), final.squeeze(0)) if single else (outputs, final)
+
+
+def _forward_only(weight, tau, inputs, y0, dt, activation, output_start):
+    """:class:`LeakyIntegratorBPTT`'s outputs where no backward can follow: the Euler loop
+    alone, keeping nothing for the adjoint (no x(k), no s(x(k)), no graph)."""
+    single = weight.dim() == 2
+    weight, tau, inputs, y0 = _with_network_axis(weight, tau, inputs, y0)
+    a = dt / tau
+    states = kernels.euler_states(weight, a, inputs, y0, activation)
+    if states is None:
+        states = euler_forward(weight, a, inputs, y0, activation)[0]
+    return _seen_states(states, output_start, single)
 
 
 def trajectories(weight, a, inputs, y0, activation):
@@ -213,6 +233,9 @@ def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_t
     ``segment_length`` S: keep the trajectory only every S steps and recompute it segment
     by segment in the backward (:mod:`leakyrnn.segments`): the same gradients for one
     more forward pass, with memory O(T/S + S) instead of O(T) states.  None: keep it all.
+
+    Where no backward can follow (``torch.no_grad()``, or no argument requires grad) only
+    the Euler loop runs: the same outputs, without what the adjoint would reuse.
     """
     if grad_threshold is not None and not (grad_threshold > 0 and not math.isnan(grad_threshold)):
         raise ValueError(f"grad_threshold must be positive or None, got {grad_threshold}")
@@ -222,7 +245,9 @@ def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_t
                                        or segment_length < 1):
         raise ValueError(f"segment_length must be a positive integer or None, got {segment_length!r}")
     _check_shapes(weight, tau, inputs, y0, output_start)
-    if segment_length is not None and segment_length < inputs.shape[0]:
+    if not (torch.is_grad_enabled() and any(t.requires_grad for t in (weight, tau, inputs, y0))):
+        outputs, final = _forward_only(weight, tau, inputs, y0, float(dt), activation, output_start)
+    elif segment_length is not None and segment_length < inputs.shape[0]:
         from .segments import segmented_leaky_integrator  # it builds on this module
 
         outputs, final = segmented_leaky_integrator(weight, tau, inputs, y0, float(dt), activation,

@@ -66,7 +66,7 @@ import weakref
 import numpy as np
 import torch
 
-__all__ = ["supports", "euler_forward", "bptt_forward", "bptt_backward", "squared_errors",
+__all__ = ["supports", "euler_forward", "euler_states", "bptt_forward", "bptt_backward", "squared_errors",
            "error_gradients", "available", "enabled", "set_enabled", "disabled", "set_num_threads",
            "get_num_threads"]
 
@@ -769,8 +769,12 @@ def _empty(shape, dtype: torch.dtype) -> torch.Tensor:
 _SAVE_MAX_BYTES = 256 << 20
 
 
-def _forward(weight, a, inputs, y0, activation, keep_sigmoid):
-    """(states, pre_activations, saved) from the compiled loop, or None if it cannot run."""
+def _forward(weight, a, inputs, y0, activation, keep):
+    """(states, pre_activations, saved) from the compiled loop, or None if it cannot run.
+
+    ``keep``: "pre" keeps every x(k); "sigmoid" keeps s(x(k)) of a sigmoid instead (x(k)
+    for the other activations, or past ``_SAVE_MAX_BYTES``); None keeps neither.
+    """
     a = torch.as_tensor(a)
     if (not supports(weight, activation) or weight.dim() != 3 or inputs.dim() != 4 or y0.dim() != 3
             or not _usable((weight, a, inputs, y0), weight.dtype)):
@@ -778,33 +782,41 @@ def _forward(weight, a, inputs, y0, activation, keep_sigmoid):
     steps, count, batch = inputs.shape[:3]
     n = weight.shape[-1]
     code = _CODES[activation.name]
-    keep = (keep_sigmoid and code == _SIGMOID and _state["save_sigmoid"]
-            and steps * count * batch * n * weight.element_size() <= _SAVE_MAX_BYTES)
+    keep_sigmoid = (keep == "sigmoid" and code == _SIGMOID and _state["save_sigmoid"]
+                    and steps * count * batch * n * weight.element_size() <= _SAVE_MAX_BYTES)
+    keep_pre = keep == "pre" or (keep == "sigmoid" and not keep_sigmoid)
     states = _empty((count, steps + 1, batch, n), weight.dtype)
-    # Keeping s(x), the backward needs no x(k): x(k) goes to a one-step scratch.
-    pre_activations = (inputs.new_empty(count, 1, batch, n) if keep
-                       else _empty((count, steps, batch, n), weight.dtype))
-    saved = _empty((count, steps, batch, n), weight.dtype) if keep else None
+    # x(k) not kept goes to a one-step scratch.
+    pre_activations = (_empty((count, steps, batch, n), weight.dtype) if keep_pre
+                       else inputs.new_empty(count, 1, batch, n))
+    saved = _empty((count, steps, batch, n), weight.dtype) if keep_sigmoid else None
     states[:, 0] = y0
     if steps > 0 and batch > 0 and not _run(
             "_forward_loop", _array(weight.transpose(1, 2)),
             _per_network(a, (count, n), weight.dtype), _array(inputs), states.numpy(),
-            pre_activations.numpy(), not keep,
-            (pre_activations if saved is None else saved).numpy(), keep, code,
+            pre_activations.numpy(), keep_pre,
+            (pre_activations if saved is None else saved).numpy(), keep_sigmoid, code,
             float(activation.scale)):
         return None
-    pre_activations = None if keep else pre_activations.transpose(0, 1)
+    pre_activations = pre_activations.transpose(0, 1) if keep_pre else None
     return states.transpose(0, 1), pre_activations, None if saved is None else saved.transpose(0, 1)
 
 
 def euler_forward(weight, a, inputs, y0, activation):
     """The kernel version of :func:`leakyrnn.functional.euler_forward` (same arguments and results)."""
-    result = _forward(weight, a, inputs, y0, activation, keep_sigmoid=False)
+    result = _forward(weight, a, inputs, y0, activation, keep="pre")
     if result is None:
         from . import functional
 
         return functional.euler_forward(weight, a, inputs, y0, activation)
     return result[:2]
+
+
+def euler_states(weight, a, inputs, y0, activation):
+    """Only the states y(0..T) (T+1, K, B, N) of :func:`euler_forward` (a forward that no backward
+    follows), or None when the kernels cannot take the call."""
+    result = _forward(weight, a, inputs, y0, activation, keep=None)
+    return None if result is None else result[0]
 
 
 def bptt_forward(weight, a, inputs, y0, activation):
@@ -816,7 +828,7 @@ def bptt_forward(weight, a, inputs, y0, activation):
     it after all (:mod:`leakyrnn.functional`'s generic one) recomputes x(k) = W y(k) from
     the states.  Returns None when the kernels cannot take the call (see :func:`supports`).
     """
-    return _forward(weight, a, inputs, y0, activation, keep_sigmoid=True)
+    return _forward(weight, a, inputs, y0, activation, keep="sigmoid")
 
 
 # Steps per dW block: the block's GEMM (N x rows x N) stays under OpenBLAS's threading

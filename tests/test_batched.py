@@ -1,5 +1,7 @@
 """K networks in one leaky_integrator call: each exactly as if it ran alone."""
 
+import contextlib
+
 import pytest
 import torch
 
@@ -156,6 +158,24 @@ def test_an_error_on_a_worker_thread_reaches_the_caller():
 
     with pytest.raises(RuntimeError, match="share 1 failed"):
         kernels._workers_for(2).run(fail_on, [(False,), (True,)])
+
+
+@pytest.mark.parametrize("name,scale", ACTIVATIONS)
+@pytest.mark.parametrize("kernel", [True, False], ids=["kernel", "torch loop"])
+@pytest.mark.parametrize("count", [None, K], ids=["one network", "K networks"])
+def test_a_forward_without_gradients_gives_the_same_bits(name, scale, kernel, count):
+    """Under no_grad only the Euler loop runs; its outputs are those of the differentiable call."""
+    weight, tau, inputs, y0 = _networks(8)
+    if count is None:
+        weight, tau, inputs, y0 = weight[0], tau[0], inputs[:, 0], y0[0]
+    activation = get_activation(name) if scale is None else get_activation(name, scale)
+    leaves = [t.clone().requires_grad_() for t in (weight, tau, inputs, y0)]
+    with kernels.disabled() if not kernel else contextlib.nullcontext():
+        differentiable = leaky_integrator(*leaves, 0.3, activation, output_start=OUTPUT_START, return_final=True)
+        with torch.no_grad():
+            plain = leaky_integrator(*leaves, 0.3, activation, output_start=OUTPUT_START, return_final=True)
+    for actual, expected in zip(plain, differentiable):
+        assert actual.grad_fn is None and torch.equal(actual, expected)
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
