@@ -154,11 +154,14 @@ def _forward_only(weight, tau, inputs, y0, dt, activation, output_start):
     alone, keeping nothing for the adjoint (no x(k), no s(x(k)), no graph)."""
     single = weight.dim() == 2
     weight, tau, inputs, y0 = _with_network_axis(weight, tau, inputs, y0)
-    a = dt / tau
+    return _seen_states(euler_states(weight, dt / tau, inputs, y0, activation), output_start, single)
+
+
+def euler_states(weight, a, inputs, y0, activation):
+    """Only the states y(0..T) of :func:`euler_forward`, for a forward no backward reads:
+    the compiled loop's where it can run (keeping no x(k)), else the torch loop's."""
     states = kernels.euler_states(weight, a, inputs, y0, activation)
-    if states is None:
-        states = euler_forward(weight, a, inputs, y0, activation)[0]
-    return _seen_states(states, output_start, single)
+    return euler_forward(weight, a, inputs, y0, activation)[0] if states is None else states
 
 
 def trajectories(weight, a, inputs, y0, activation):

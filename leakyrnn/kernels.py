@@ -596,6 +596,8 @@ _NETWORK_AXES = {
     "_backward_loop": (0, 0, None, 1, 0, 0, 0, None, 1, None, None, None, None, None, None, None, None,
                        0, 0, 0, 1),
 }
+
+
 class _Workers:
     """``count`` daemon threads running the shares they are handed (the calling thread takes one too).
 

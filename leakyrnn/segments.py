@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import torch
 
-from . import kernels
-from .functional import adjoint_gradients, trajectories
+from .functional import _with_network_axis, adjoint_gradients, euler_states, trajectories
 
 
 class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
@@ -37,7 +36,7 @@ class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
         for first in range(0, steps, segment_length):
             last = min(first + segment_length, steps)
             starts.append(y)
-            states, _ = kernels.euler_forward(weight, a, inputs[first:last], y, activation)
+            states = euler_states(weight, a, inputs[first:last], y, activation)
             outputs[first:last] = states[1:, ..., output_start:]
             y = states[-1].clone()
         ctx.save_for_backward(weight, tau, inputs, torch.stack(starts))
@@ -75,8 +74,7 @@ def segmented_leaky_integrator(weight, tau, inputs, y0, dt, activation, grad_thr
     """(outputs, final state) as :func:`~leakyrnn.functional.leaky_integrator` returns them, for one
     network ((N, N) ...) or K, computed by :class:`SegmentedLeakyIntegratorBPTT`."""
     single = weight.dim() == 2
-    if single:
-        weight, tau, y0, inputs = weight.unsqueeze(0), tau.unsqueeze(0), y0.unsqueeze(0), inputs.unsqueeze(1)
+    weight, tau, inputs, y0 = _with_network_axis(weight, tau, inputs, y0)
     outputs, final = SegmentedLeakyIntegratorBPTT.apply(weight, tau, inputs, y0, dt, activation,
                                                         grad_threshold, output_start, segment_length)
     return (outputs.squeeze(1), final.squeeze(0)) if single else (outputs, final)

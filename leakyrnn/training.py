@@ -276,12 +276,13 @@ class Run:
 
     def record(self, done: int, loss: float, scores: dict, task: SequenceTask) -> None:
         """Log an evaluation: curves, each pattern's error, the smallest τ, figures; track the best."""
-        self.train_error, self.test_error = (scores[s][1].mean().item() for s in ("train", "test"))
+        mean_errors = {name: errors.mean().item() for name, (_, errors) in scores.items()}
+        self.train_error, self.test_error = mean_errors["train"], mean_errors["test"]
         if not (math.isfinite(self.train_error) and math.isfinite(self.test_error)):
             self.diverged = self.stopped = True
             return
         self.curves.append(done, self.train_error, self.test_error)
-        self.final_errors = {name: errors.mean().item() for name, (_, errors) in scores.items()}
+        self.final_errors = mean_errors
         scalars = {"loss/train_step": loss}  # the optimised cost, before the step
         scalars.update({f"error/{name}": error for name, error in self.final_errors.items()})
         scalars["tau/min"] = self.network.tau[self.network.n_input:].min().item()
