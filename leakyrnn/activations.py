@@ -8,12 +8,18 @@ The thesis compares four (chapter 3 and §4.3):
 - ``"relu"``            σ(x) = max(x, 0), with σ'(0) = 0             (4.7)-(4.8)
 
 Any callable pair ``(σ, σ')`` of elementwise torch functions works too.
+
+The built-in σ and σ' are module-level functions (with their gain or slope bound by
+``functools.partial``), so a network pickles with its activation: ``torch.save`` of a
+whole module, DataLoader workers, spawned processes.  A user's pair pickles when its
+two callables do (module-level functions, not lambdas or local closures).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable
 
 import torch
@@ -43,26 +49,26 @@ class Activation:
         return f"Activation({self.name!r}, scale={self.scale:g})"
 
 
-def _sigmoid(gain: float) -> Activation:
-    def function(x: torch.Tensor) -> torch.Tensor:
-        return gain * torch.sigmoid(x)
+def _sigmoid(gain: float, x: torch.Tensor) -> torch.Tensor:
+    return gain * torch.sigmoid(x)
 
-    def derivative(x: torch.Tensor) -> torch.Tensor:
-        s = torch.sigmoid(x)
-        return gain * s * (1 - s)
 
+def _sigmoid_derivative(gain: float, x: torch.Tensor) -> torch.Tensor:
+    s = torch.sigmoid(x)
+    return gain * s * (1 - s)
+
+
+def _linear(slope: float, x: torch.Tensor) -> torch.Tensor:
+    return slope * x
+
+
+def _linear_derivative(slope: float, x: torch.Tensor) -> torch.Tensor:
+    return torch.full_like(x, slope)
+
+
+def _sigmoid_activation(gain: float) -> Activation:
     name = "sigmoid" if gain == 1.0 else "scaled_sigmoid"
-    return Activation(function, derivative, name, gain, (0.0, gain))
-
-
-def _linear(slope: float) -> Activation:
-    def function(x: torch.Tensor) -> torch.Tensor:
-        return slope * x
-
-    def derivative(x: torch.Tensor) -> torch.Tensor:
-        return torch.full_like(x, slope)
-
-    return Activation(function, derivative, "linear", slope)
+    return Activation(partial(_sigmoid, gain), partial(_sigmoid_derivative, gain), name, gain, (0.0, gain))
 
 
 def _relu(x: torch.Tensor) -> torch.Tensor:
@@ -101,11 +107,12 @@ def get_activation(spec: str | Activation | tuple, scale: float | None = None) -
     if spec == "sigmoid":
         if scale not in (None, 1.0):
             raise ValueError("activation 'sigmoid' has gain 1; use 'scaled_sigmoid' for another gain")
-        return _sigmoid(1.0)
+        return _sigmoid_activation(1.0)
     if spec == "scaled_sigmoid":
-        return _sigmoid(3.0 if scale is None else float(scale))
+        return _sigmoid_activation(3.0 if scale is None else float(scale))
     if spec == "linear":
-        return _linear(1.0 if scale is None else float(scale))
+        slope = 1.0 if scale is None else float(scale)
+        return Activation(partial(_linear, slope), partial(_linear_derivative, slope), "linear", slope)
     if spec == "relu":
         if scale is not None:
             raise ValueError("activation 'relu' takes no scale")

@@ -7,9 +7,9 @@ import math
 import torch
 from torch import nn
 
-from . import tau_floor
 from .activations import Activation, get_activation
 from .functional import leaky_integrator
+from .tau_floor import TimeConstants
 
 
 def _check_positive(name: str, value, allow_none: bool = False) -> None:
@@ -46,7 +46,9 @@ class LeakyRNN(nn.Module):
         activation: ``"sigmoid"``, ``"scaled_sigmoid"``, ``"linear"``, ``"relu"``, an
             :class:`~leakyrnn.Activation`, or a pair ``(σ, σ')`` of callables.
         tau_init: the initial time constant of every neuron.
-        tau_min: the floor τ is projected to after every optimizer step (3.9).
+        tau_min: the floor τ is projected to after every optimizer step and every
+            ``load_state_dict`` (3.9); τ carries it (:class:`~leakyrnn.tau_floor.TimeConstants`),
+            so every copy of the network keeps it.
         grad_threshold: error-gradient normalisation (4.9) in the backward; None = off.
         segment_length: keep the trajectory only every this many steps and recompute it
             in the backward (:mod:`leakyrnn.segments`): the same gradients in memory
@@ -54,10 +56,14 @@ class LeakyRNN(nn.Module):
         batch_first: inputs and outputs are (B, T, F) instead of (T, B, F).
         init_range: W starts uniform in ±init_range (input rows zero).
         generator: the ``torch.Generator`` that draws the initial W (reproducible runs).
+        device, dtype: where the parameters live; dtype a real floating-point type.
+            ``device="meta"``, then ``to_empty(device=...)`` and ``reset_parameters(generator)``
+            (or ``load_state_dict``), builds the same network as an eager build.
 
     Attributes:
         W: the (N, N) connection matrix, ``W[i, j]`` the weight from neuron j to i.
-        tau: the (N,) time constants.
+        tau: the (N,) time constants, a :class:`~leakyrnn.tau_floor.TimeConstants` whose
+            ``floor`` is ``tau_min``.
     """
 
     def __init__(self, n_input: int, n_hidden: int, n_output: int, *, dt: float,
@@ -80,10 +86,13 @@ class LeakyRNN(nn.Module):
         _check_positive("init_range", init_range)
         if tau_init < tau_min:
             raise ValueError(f"tau_init ({tau_init}) must be >= tau_min ({tau_min})")
+        if dtype is not None and not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
+            raise TypeError(f"dtype must be a real floating-point torch.dtype (e.g. torch.float32, "
+                            f"torch.float64), got {dtype!r}")
         self.n_input, self.n_hidden, self.n_output = n_input, n_hidden, n_output
         self.dt = float(dt)
         self.activation = get_activation(activation)
-        self.tau_init, self.tau_min = float(tau_init), float(tau_min)
+        self.tau_init = float(tau_init)
         self.grad_threshold = grad_threshold
         self.segment_length = segment_length
         self.batch_first = batch_first
@@ -91,12 +100,11 @@ class LeakyRNN(nn.Module):
         n = self.n_neurons
         factory = {"device": device, "dtype": dtype}
         self.W = nn.Parameter(torch.empty(n, n, **factory))
-        self.tau = nn.Parameter(torch.empty(n, **factory))
-        trainable_rows = torch.ones(n, dtype=torch.bool, device=device)
-        trainable_rows[:n_input] = False
-        self.register_buffer("trainable_neurons", trainable_rows, persistent=False)
+        self.tau = TimeConstants(torch.empty(n, **factory), float(tau_min))
+        self.register_buffer("trainable_neurons", torch.empty(n, dtype=torch.bool, device=device),
+                             persistent=False)
+        self._restore_derived_state(float(tau_min))
         self.reset_parameters(generator)
-        tau_floor.enrol(self)
 
     @property
     def n_neurons(self) -> int:
@@ -106,8 +114,53 @@ class LeakyRNN(nn.Module):
     def output_slice(self) -> slice:
         return slice(self.n_input + self.n_hidden, self.n_neurons)
 
+    @property
+    def tau_min(self) -> float:
+        """The floor of τ (3.9), held by τ itself; setting it projects τ at once."""
+        return self.tau.floor
+
+    @tau_min.setter
+    def tau_min(self, floor: float) -> None:
+        _check_positive("tau_min", floor)
+        self.tau.floor = float(floor)
+        self.project_tau_()
+
+    def _restore_derived_state(self, floor: float) -> None:
+        """What the parameters imply and copies may lose: τ a :class:`TimeConstants` with ``floor``
+        (``to_empty`` and ``load_state_dict(assign=True)`` put a plain ``nn.Parameter`` in its place;
+        it is made one in place, so an optimizer holding it keeps projecting it), and the mask
+        ``trainable_neurons`` (False for the input neurons), on W's device."""
+        if not self.W.dtype.is_floating_point:
+            raise TypeError(f"LeakyRNN needs a real floating-point dtype, but its parameters are now "
+                            f"{self.W.dtype}; use e.g. torch.float32 or torch.float64")
+        if type(self.tau) is not TimeConstants:
+            self.tau.__class__ = TimeConstants
+        self.tau.floor = floor
+        if self.trainable_neurons.device != self.W.device:
+            self.trainable_neurons = torch.empty(self.n_neurons, dtype=torch.bool, device=self.W.device)
+        self.trainable_neurons.fill_(True)
+        self.trainable_neurons[: self.n_input] = False
+
+    def _apply(self, fn, recurse=True):
+        floor = self.tau_min
+        super()._apply(fn, recurse)
+        self._restore_derived_state(floor)
+        return self
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        floor = self.tau_min
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self._restore_derived_state(floor)
+        self.project_tau_()
+
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
-        """W uniform in ±init_range with zero input rows; every τ = tau_init."""
+        """W uniform in ±init_range with zero input rows; every τ = tau_init.
+
+        W is drawn on the CPU, so one generator seed gives one W on every device;
+        on the meta device nothing is drawn.
+        """
+        if self.W.is_meta:
+            return
         with torch.no_grad():
             weights = torch.rand(self.W.shape, generator=generator, dtype=self.W.dtype)
             self.W.copy_((2 * weights - 1) * self.init_range)
@@ -116,8 +169,9 @@ class LeakyRNN(nn.Module):
 
     @torch.no_grad()
     def project_tau_(self) -> None:
-        """(3.9): τ ← max(τ, τ_min).  Runs by itself after every optimizer step."""
-        self.tau.clamp_(min=self.tau_min)
+        """(3.9): τ ← max(τ, τ_min).  Runs by itself after every optimizer step and load; call it
+        after writing into τ by hand."""
+        self.tau.project_()
 
     def initial_state(self, batch_size: int, output: torch.Tensor | None = None) -> torch.Tensor:
         """y(0): zeros, with the output neurons at ``output`` ((B, n_output) or (n_output,)) if given.
@@ -144,9 +198,9 @@ class LeakyRNN(nn.Module):
         return connectivity.to(self.W.dtype)
 
     def effective_tau(self) -> torch.Tensor:
-        """τ, detached for the input neurons and floored at τ_min as a safety net."""
-        tau = torch.where(self.trainable_neurons, self.tau, self.tau.detach())
-        return tau.clamp(min=self.tau_min)
+        """τ, detached for the input neurons (τ ≥ τ_min holds already: it is projected after every
+        update and load)."""
+        return torch.where(self.trainable_neurons, self.tau, self.tau.detach())
 
     def _time_major_inputs(self, inputs: torch.Tensor) -> tuple[torch.Tensor, bool]:
         if not isinstance(inputs, torch.Tensor):
@@ -172,6 +226,11 @@ class LeakyRNN(nn.Module):
     def _check_y0(self, y0: torch.Tensor | None, batch_size: int, unbatched: bool) -> torch.Tensor:
         if y0 is None:
             return self.initial_state(batch_size)
+        if not isinstance(y0, torch.Tensor):
+            raise TypeError(f"y0 must be a torch.Tensor, got {type(y0).__name__}")
+        if y0.device != self.W.device:
+            raise ValueError(f"y0 is on {y0.device} but the network is on {self.W.device}; "
+                             f"move it there (y0.to({str(self.W.device)!r}))")
         if unbatched and y0.dim() == 1:
             y0 = y0.unsqueeze(0)
         if y0.shape != (batch_size, self.n_neurons) or y0.dtype != self.W.dtype:

@@ -24,6 +24,7 @@ import torch
 from .functional import leaky_integrator
 from .network import LeakyRNN
 from .optim.stacked import stacked_rule
+from .tau_floor import TimeConstants, project_
 
 
 class _StackedGroup:
@@ -62,8 +63,8 @@ class Population:
         self.networks, self.optimizers = networks, optimizers
         first = networks[0]
         self.weight = torch.stack([network.W.detach() for network in networks]).requires_grad_()
-        self.tau = torch.stack([network.tau.detach() for network in networks]).requires_grad_()
-        self.tau_floors = self.tau.new_tensor([network.tau_min for network in networks]).unsqueeze(1)
+        taus = torch.stack([network.tau.detach() for network in networks])
+        self.tau = TimeConstants(taus, taus.new_tensor([network.tau_min for network in networks]).unsqueeze(1))
         self.trainable = first.trainable_neurons
         for k, network in enumerate(networks):
             network.W.data = self.weight.data[k]  # network k's parameters are views of row k
@@ -95,7 +96,7 @@ class Population:
                      for position, connectivity in zip(positions, connectivities)]
             weight = weight * torch.stack(masks)
         taus = self._rows(self.tau, positions)
-        tau = torch.where(self.trainable, taus, taus.detach()).clamp(min=self._rows(self.tau_floors, positions))
+        tau = torch.where(self.trainable, taus, taus.detach())
         y0 = first.initial_state(inputs.shape[1], initial_outputs).expand(len(positions), -1, -1)
         return leaky_integrator(weight, tau, inputs.unsqueeze(1).expand(-1, len(positions), -1, -1), y0,
                                 first.dt, first.activation, first.grad_threshold,
@@ -133,7 +134,7 @@ class Population:
             group.rule.stacked_update_(params, grads, states,
                                        [self.optimizers[row].param_groups[0] for row in rows],
                                        [error_of[row] for row in rows])
-            params[1].clamp_(min=self._rows(self.tau_floors, rows))  # (3.9)
+            project_(params[1], self._rows(self.tau.floor, rows))  # (3.9)
             if len(rows) < len(self.weight):  # the rows were copies: write them back
                 self.weight.data[rows], self.tau.data[rows] = params
             if len(members) < len(group.positions):
