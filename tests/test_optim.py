@@ -209,6 +209,67 @@ def test_delta_bar_delta_state_dict_round_trip_gives_the_identical_next_step():
     assert torch.equal(optimizer.state[p]["lr"], resumed.state[resumed_p]["lr"])
 
 
+def test_delta_bar_delta_rates_scale_with_the_group_lr_under_lambda_lr():
+    # lr 0.1 halved after every step by LambdaLR (0.5^epoch); Λ = 0.2, E = 1, so K = 0.2.
+    # step 1 (lr 0.1): rates 0.1; g(1) = 1 -> p = -0.1
+    # step 2 (lr 0.05): rates scaled to 0.05, then + K (g agree) -> 0.25; p = -0.1 - 0.25 = -0.35
+    # step 3 (lr 0.025): rates scaled to 0.125, g(2) g(3) < 0 -> 0.0625; p = -0.35 + 0.0625 = -0.2875
+    p = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+    optimizer = DeltaBarDelta([p], lr=0.1, lam=0.2)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda epoch: 0.5 ** epoch)
+    expected_p, expected_rates = [-0.1, -0.35, -0.2875], [0.1, 0.25, 0.0625]
+    for gradient, p_after, rates_after in zip([1.0, 1.0, -1.0], expected_p, expected_rates):
+        _fixed_gradient_steps(optimizer, p, [[gradient]], errors=[1.0])
+        assert p.item() == pytest.approx(p_after) and optimizer.state[p]["lr"].item() == pytest.approx(rates_after)
+        scheduler.step()
+    assert optimizer.param_groups[0]["lr_of_rates"] == pytest.approx(0.025)
+
+
+def test_delta_bar_delta_with_a_constant_lambda_lr_takes_the_steps_it_takes_alone():
+    """A scheduler that never changes lr changes nothing, bit for bit; one that does changes the steps."""
+    trajectories = []
+    for factor in (None, lambda epoch: 1.0, lambda epoch: 0.9 ** epoch):
+        p = torch.tensor([-1.0, 1.5], dtype=torch.float64, requires_grad=True)
+        optimizer = DeltaBarDelta([p], lr=1e-3, lam=1e-4, theta=0.3)
+        scheduler = None if factor is None else torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        for _ in range(8):
+            _train(optimizer, p, 1, closure_returns_loss=True)
+            if scheduler is not None:
+                scheduler.step()
+        trajectories.append(p.detach().clone())
+    assert torch.equal(trajectories[0], trajectories[1])
+    assert not torch.equal(trajectories[0], trajectories[2])
+
+
+def test_delta_bar_delta_rates_restart_at_the_lr_after_a_zero_lr():
+    p = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+    optimizer = DeltaBarDelta([p], lr=0.0, lam=0.0)
+    _fixed_gradient_steps(optimizer, p, [[1.0]], errors=[1.0])
+    assert p.item() == 0.0
+    optimizer.param_groups[0]["lr"] = 0.3  # e.g. the end of a warm-up from 0
+    _fixed_gradient_steps(optimizer, p, [[1.0]], errors=[1.0])
+    assert optimizer.state[p]["lr"].item() == 0.3 and p.item() == pytest.approx(-0.3)
+
+
+def test_delta_bar_delta_state_dict_round_trip_under_a_scheduler_gives_the_identical_next_step():
+    p = torch.tensor([-1.0, 1.5], dtype=torch.float64, requires_grad=True)
+    optimizer = DeltaBarDelta([p], lr=1e-3, lam=1e-4)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda epoch: 1.0 / (1 + epoch))
+    for _ in range(4):
+        _train(optimizer, p, 1, closure_returns_loss=True)
+        scheduler.step()
+    resumed_p = p.detach().clone().requires_grad_()
+    resumed = DeltaBarDelta([resumed_p], lr=1.0, lam=1.0)
+    resumed_scheduler = torch.optim.lr_scheduler.LambdaLR(resumed, lambda epoch: 1.0 / (1 + epoch))
+    resumed.load_state_dict(_saved_and_loaded(optimizer.state_dict()))
+    resumed_scheduler.load_state_dict(scheduler.state_dict())
+    for opt, param, sched in ((optimizer, p, scheduler), (resumed, resumed_p, resumed_scheduler)):
+        sched.step()
+        _train(opt, param, 1, closure_returns_loss=True)
+    assert torch.equal(p, resumed_p)
+    assert torch.equal(optimizer.state[p]["lr"], resumed.state[resumed_p]["lr"])
+
+
 @pytest.mark.parametrize(
     "kwargs, argument",
     [

@@ -56,6 +56,36 @@ def test_stacked_steps_equal_each_optimizers_own(kind):
                     assert torch.equal(states[i][name][k], value), (step, i, k, name)
 
 
+@pytest.mark.filterwarnings("ignore:Detected call of `lr_scheduler")  # stacked_groups step stacked
+def test_stacked_delta_bar_delta_follows_each_group_lr_as_the_optimizers_do():
+    """Under LambdaLR (each network its own factor) the stacked rates scale as each optimizer's own."""
+    alone, twins = _networks(0), _networks(0)
+    optimizers = [OPTIMIZERS["dbd"](params, k) for k, params in enumerate(alone)]
+    stacked_groups = [OPTIMIZERS["dbd"](params, k) for k, params in enumerate(twins)]  # the same groups, apart
+    schedulers = [torch.optim.lr_scheduler.LambdaLR(optimizer, lambda epoch, k=k: (0.7 + 0.1 * k) ** epoch)
+                  for k, optimizer in list(enumerate(optimizers)) + list(enumerate(stacked_groups))]
+    groups = [optimizer.param_groups[0] for optimizer in stacked_groups]
+    stacked = [torch.stack([params[i].detach() for params in alone]) for i in range(2)]
+    states = [{name: torch.stack([DeltaBarDelta.initial_state(params[i], group)[name]
+                                  for params, group in zip(alone, groups)]) for name in ("lr", "bar_grad")}
+              for i in range(2)]
+    for step in range(5):
+        errors = [0.5 + step + k for k in range(K)]
+        for k, (params, optimizer) in enumerate(zip(alone, optimizers)):
+            for p, grad in zip(params, _gradients(step * K + k, params)):
+                p.grad = grad
+            optimizer.step(lambda: errors[k])
+        grads = [torch.stack([_gradients(step * K + k, alone[k])[i] for k in range(K)]) for i in range(2)]
+        DeltaBarDelta.stacked_update_(stacked, grads, states, groups, errors)
+        for scheduler in schedulers:
+            scheduler.step()
+        for i in range(2):
+            for k, params in enumerate(alone):
+                assert torch.equal(stacked[i][k], params[i].detach()), (step, i, k)
+                assert torch.equal(states[i]["lr"][k], optimizers[k].state[params[i]]["lr"]), (step, i, k)
+    assert groups[1]["lr_of_rates"] == optimizers[1].param_groups[0]["lr_of_rates"] != 0.1
+
+
 def test_which_optimizers_have_a_stacked_rule():
     params = _networks(0)[0]
     assert stacked_rule(torch.optim.SGD(params, lr=0.1), params) is PlainSGD

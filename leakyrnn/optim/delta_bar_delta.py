@@ -28,6 +28,14 @@ class DeltaBarDelta(Optimizer):
     leaves the rates at ``lr``.  The thesis writes the decrease as -φ c(t), which
     is circular; it is read, as in Jacobs' rule, as -φ c(t-1).
 
+    The rates follow their group's ``lr``: when it changes from l to l′ between two
+    steps (an ``lr_scheduler``, or by hand), every rate c of the group is multiplied
+    by l′/l before the next step, so c stays the adapted multiple of the current lr
+    (a rate of a group whose lr was 0 starts again at l′, as every rate starts at
+    lr).  K stays an absolute increase.  While lr never changes this is a no-op and
+    the steps are the rule above, bit for bit.  The group's ``lr_of_rates`` records
+    the lr the rates were last scaled to (it travels in ``state_dict``).
+
     For the thesis's runs E is the error (2.16) averaged over the patterns.
     ``error_cap`` is the thesis's min(E, 5) guard against error spikes (§3.3);
     ``error_cap=None`` uses K = Λ E.  E is global (one number per step), so every
@@ -35,7 +43,7 @@ class DeltaBarDelta(Optimizer):
 
     Args:
         params: iterable of parameters or dicts defining parameter groups.
-        lr: the initial learning rate of every element, ≥ 0.
+        lr: the initial learning rate of every element, ≥ 0; the rates scale with it later.
         lam: Λ ≥ 0, the factor turning the error into the additive increase K.
         phi: φ, the multiplicative decrease, 0 ≤ φ ≤ 1.
         error_cap: E_cap > 0, or None for no cap.
@@ -98,6 +106,7 @@ class DeltaBarDelta(Optimizer):
         for group in self.param_groups:
             increase = group["lam"] * _checked_error(error, group["error_cap"])  # K (3.10)
             phi, theta = group["phi"], group["theta"]
+            follow_group_lr_([self.state[p]["lr"] for p in group["params"] if "lr" in self.state.get(p, {})], group)
             for p in group["params"]:
                 if p.grad is None:
                     continue
@@ -111,6 +120,7 @@ class DeltaBarDelta(Optimizer):
 
     @staticmethod
     def initial_state(parameter: torch.Tensor, group: dict) -> dict:
+        group.setdefault("lr_of_rates", group["lr"])
         return {"lr": torch.full_like(parameter, group["lr"], memory_format=torch.preserve_format),
                 "bar_grad": torch.zeros_like(parameter, memory_format=torch.preserve_format)}  # ḡ(0) = 0
 
@@ -119,6 +129,8 @@ class DeltaBarDelta(Optimizer):
         """The steps of K optimizers at once: ``params[i]`` stacks the K networks' i-th parameter,
         ``errors[k]`` is network k's error E."""
         increases = [group["lam"] * _checked_error(error, group["error_cap"]) for group, error in zip(groups, errors)]
+        for k, group in enumerate(groups):
+            follow_group_lr_([state["lr"][k] for state in states], group)
         for parameter, grad, state in zip(params, grads, states):
             delta_bar_delta_update_(parameter, grad, state["lr"], state["bar_grad"],
                                     per_network(increases, parameter),
@@ -131,6 +143,18 @@ def _checked_error(error: float, error_cap: float | None) -> float:
     if not error >= 0.0:
         raise ValueError(f"DeltaBarDelta.step: the error E returned by the closure must be >= 0, got {error}")
     return error if error_cap is None else min(error, error_cap)
+
+
+def follow_group_lr_(rates: list[torch.Tensor], group: dict) -> None:
+    """Scale a group's ``rates`` (in place) by l′/l if its lr changed from l (``lr_of_rates``) to l′."""
+    lr, previous = group["lr"], group.get("lr_of_rates", group["lr"])
+    if lr != previous:
+        for rate in rates:
+            if previous > 0:
+                rate.mul_(lr / previous)
+            else:
+                rate.fill_(lr)
+    group["lr_of_rates"] = lr
 
 
 def delta_bar_delta_update_(parameter, grad, rates, bar_grad, increase, phi, grad_weight) -> None:
