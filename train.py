@@ -30,6 +30,7 @@ from leakyrnn.distributed import Sweep
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
 from biped.task import biped_task
 from leakyrnn.tasks import figure8_task
+from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
 from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, fit_population, parse_dropout
 
 
@@ -222,10 +223,12 @@ def main(argv=None) -> int:
             summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
             for (settings, _), summary, logdir in zip(population, summaries, logdirs):
                 report(summary, logdir)
+                write_grid_session(logdir, varied, settings, summary)
                 mine.append(run_result(label_of(settings), logdir))
         results = sweep.gather(mine)
         sweep.close()
         if sweep.is_leader:
+            write_grid_experiment(grid_dir, varied)
             picture, table = write_report(results, grid_dir, f"{config.task}: {', '.join(varied)}")
             print(table.read_text())
             print(f"grid in {grid_dir}/: {picture.name}, {table.name}; "

@@ -44,6 +44,7 @@ from .plots import OutputsFigure
 from .population import Population
 from .regularization import add_weight_penalty_grad_
 from .tasks import SequenceTask
+from .tensorboard import write_error_layout
 
 OPTIMIZERS = ("gd", "momentum", "dbd", "adam")
 LOSSES = ("mse", "xent")
@@ -227,6 +228,7 @@ class Run:
             self._load(config)
         self.curves = CurveFile(self.logdir / "curves.csv", self.start_epoch if resume else None)
         self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch if resume else None)
+        write_error_layout(self.writer)
         self.train_error = self.test_error = math.nan
         self.final_errors: dict[str, float] = {}  # "train", "test" (and "test_upper_half", … for groups)
         # Per split, laid out at the first plot; a population's runs share them (one task).
