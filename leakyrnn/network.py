@@ -205,6 +205,7 @@ class LeakyRNN(nn.Module):
     def _time_major_inputs(self, inputs: torch.Tensor) -> tuple[torch.Tensor, bool]:
         if not isinstance(inputs, torch.Tensor):
             raise TypeError(f"inputs must be a torch.Tensor, got {type(inputs).__name__}")
+        inputs = self._autocast(inputs)
         if inputs.dtype != self.W.dtype:
             raise TypeError(f"inputs have dtype {inputs.dtype} but the network is {self.W.dtype}; "
                             f"convert one of them (e.g. inputs.to({self.W.dtype}))")
@@ -223,6 +224,14 @@ class LeakyRNN(nn.Module):
             inputs = inputs.transpose(0, 1)
         return inputs.contiguous(), unbatched
 
+    def _autocast(self, tensor: torch.Tensor) -> torch.Tensor:
+        """Under ``torch.autocast`` a floating-point tensor is cast to the network's dtype: the network
+        runs in its own precision, as autocast runs its float32 ops (errors would grow over T steps)."""
+        if (tensor.dtype != self.W.dtype and tensor.is_floating_point()
+                and torch.is_autocast_enabled(tensor.device.type)):
+            return tensor.to(self.W.dtype)
+        return tensor
+
     def _check_y0(self, y0: torch.Tensor | None, batch_size: int, unbatched: bool) -> torch.Tensor:
         if y0 is None:
             return self.initial_state(batch_size)
@@ -231,6 +240,7 @@ class LeakyRNN(nn.Module):
         if y0.device != self.W.device:
             raise ValueError(f"y0 is on {y0.device} but the network is on {self.W.device}; "
                              f"move it there (y0.to({str(self.W.device)!r}))")
+        y0 = self._autocast(y0)
         if unbatched and y0.dim() == 1:
             y0 = y0.unsqueeze(0)
         if y0.shape != (batch_size, self.n_neurons) or y0.dtype != self.W.dtype:

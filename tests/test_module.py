@@ -209,3 +209,18 @@ def test_y0_on_another_device_or_dtype_says_what_was_given_and_expected():
         network(inputs, torch.zeros(3, 7))
     with pytest.raises(TypeError, match="y0 must be a torch.Tensor, got list"):
         network(inputs, [0.0] * 7)
+
+
+def test_under_autocast_the_network_runs_in_its_own_dtype_and_gradients_reach_a_bfloat16_layer():
+    torch.manual_seed(0)
+    linear, network = torch.nn.Linear(3, 2), make(dtype=torch.float32)
+    inputs = torch.randn(6, 4, 3)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        hidden = linear(inputs)
+        outputs, final = network(hidden, torch.zeros(4, 7, dtype=torch.bfloat16))
+    assert hidden.dtype == torch.bfloat16 and outputs.dtype == final.dtype == torch.float32
+    assert torch.equal(outputs, network(hidden.float())[0])
+    outputs.sum().backward()
+    assert linear.weight.grad is not None and torch.count_nonzero(linear.weight.grad) > 0
+    with pytest.raises(TypeError, match="dtype torch.bfloat16 but the network is torch.float32"):
+        network(hidden)  # outside autocast: the clear error
