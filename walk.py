@@ -4,6 +4,17 @@
     python walk.py --u0 4,5,6 --seconds 20 --gif    # three walkers in one batch, and an animation
     python walk.py --controller cpg --u0 5.5        # the CPG that the network learned from
     python walk.py --checkpoint runs/biped/RUN/checkpoint.pt --pd-law literal   # (4.10) as printed: falls
+    python walk.py --u0 4.5,5.5 --push 3:-1.5 --seconds 8   # a whole-body kick of -1.5 m/s at t = 3 s
+    python walk.py --slope 2 --payload 10 --ground-stiffness 20000   # uphill 2°, 10 kg on the hip, stiffer ground
+
+Perturbations (the CPG and the network get the same): --push T:DV changes the horizontal velocity of
+every body coordinate (x1, x3, x6, x9, x12) by DV m/s at time T. That keeps the joint constraints
+satisfied, leaves the angles' rates alone and changes the momentum by M_total DV (M_total = 70 kg):
+the same perturbation at any phase of the gait, where an impulse on the hip alone would be shared
+out by the constraints into segment spins that depend on the posture at that instant. --slope tilts
+the ground line (anchors and spring-damper along its tangent and normal, gravity still vertical;
+falls and hip heights measured above the ground under the hip); --payload adds to the hip mass M;
+--ground-stiffness replaces the ground spring kg.
 
 The rnn controller computes the network's angles at 100 Hz and makes the body follow them through
 PD controllers at 10 kHz (``biped.closed_loop``); the CPG is simulated at the same u0 too, to compare.
@@ -24,6 +35,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from biped import closed_loop, figures
+from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
 from biped.simulate import simulate_walkers
 from leakyrnn.checkpoint import CheckpointError
@@ -33,6 +45,15 @@ CONTROLLERS = ("rnn", "cpg")
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "biped" / "networks" / "walker.pt"
 RECORD_HZ = 100.0
 METRICS = ("speed", "distance", "fell", "min_hip_height", "max_constraint_drift")
+MAX_SLOPE_DEG = 45.0
+
+
+def push_event(text: str):
+    """An argparse type: T:DV, a push at time T s changing the horizontal velocity by DV m/s."""
+    time, colon, dv = text.partition(":")
+    if not colon:
+        raise argparse.ArgumentTypeError(f"a push is T:DV (time s : velocity change m/s), got {text!r}")
+    return number(float, low_inclusive=True)(time), number(float, low=-math.inf)(dv)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -45,14 +66,33 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="tonic input(s), comma-separated; several walk as one batch (default 5.0)")
     parser.add_argument("--seconds", type=number(float), default=10.0, help="how long to walk (default 10)")
     parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment",
-                        help="segment: each segment its own PD torque (SPEC §6, default); "
-                             "literal: (4.10) as printed, unstable")
+                        help="segment: each segment its own PD torque (SPEC §6, default); contact: the same "
+                             "with the swing shank driven through the knee, ankle torque only in stance "
+                             "(docs/pd_laws.md); literal: (4.10) as printed, unstable")
     parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4")
+    parser.add_argument("--push", type=listing(push_event), default=[], metavar="T:DV[,T:DV...]",
+                        help="whole-body horizontal velocity changes of DV m/s at times T s (0 <= T < --seconds)")
+    parser.add_argument("--slope", type=number(float, low=-MAX_SLOPE_DEG, high=MAX_SLOPE_DEG), default=0.0,
+                        metavar="DEG", help="ground inclination in degrees, uphill along +x if positive "
+                                            f"(|DEG| < {MAX_SLOPE_DEG:g}; default 0)")
+    parser.add_argument("--payload", type=number(float, low_inclusive=True), default=0.0, metavar="KG",
+                        help="mass added to the hip (default 0; the hip alone is 48 kg)")
+    parser.add_argument("--ground-stiffness", type=number(float), default=BodyParams.kg, metavar="N/M",
+                        help=f"ground spring kg in N/m (> 0; default {BodyParams.kg:g})")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default walks/<controller>_u0<values>; never overwritten)")
     parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    for time, _ in args.push:
+        if not time < args.seconds:
+            parser.error(f"argument --push: time {time:g} s lies outside the walk (0 <= T < --seconds = {args.seconds:g})")
+    return args
+
+
+def body_params(args) -> BodyParams:
+    """The body of Appendix A with the run's slope, payload and ground stiffness."""
+    return BodyParams(M=BodyParams.M + args.payload, kg=args.ground_stiffness, slope=math.radians(args.slope))
 
 
 def progress_bar(description: str, enabled: bool):
@@ -67,7 +107,7 @@ def progress_bar(description: str, enabled: bool):
 
 def simulate(args, network):
     """(the walk, the CPG's walk at the same u0 or None for the cpg controller)."""
-    options = dict(integrator=args.integrator, record_hz=RECORD_HZ)
+    options = dict(integrator=args.integrator, record_hz=RECORD_HZ, body=body_params(args), pushes=args.push)
     update, bar = progress_bar("CPG", not args.no_progress)
     cpg = simulate_walkers(args.u0, args.seconds, progress=update, **options)
     bar.close()
@@ -89,7 +129,9 @@ def summarise(args, walk, cpg) -> dict:
             entry["tracking_error"] = (walk.angles[:, b] - cpg.angles[:, b]).pow(2).mean().sqrt().item()
             entry["reference_tracking_error"] = walk.tracking_error[b].item()
         walkers.append(entry)
-    settings = {"controller": args.controller, "seconds": args.seconds, "integrator": args.integrator}
+    settings = {"controller": args.controller, "seconds": args.seconds, "integrator": args.integrator,
+                "pushes": [{"time": time, "dv": dv} for time, dv in args.push], "slope_deg": args.slope,
+                "payload_kg": args.payload, "ground_stiffness": args.ground_stiffness}
     if cpg is not None:
         settings.update(checkpoint=str(args.checkpoint), pd_law=args.pd_law)
     return {**settings, **walkers[0]} if len(walkers) == 1 else {**settings, "walkers": walkers}

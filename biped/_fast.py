@@ -7,6 +7,7 @@ u (12), v (12)]. Parameters come in as built by ``pack`` from the same dataclass
 
 ``run_tracking`` is the same loop for the PD-driven walker of ``closed_loop`` (SPEC §6): state
 [q (14), q̇ (14)], torques from the PD law on an interpolated reference instead of the neurons.
+Both honour the body's slope (ground frame in ``BodyConstants``) and pushes (``body.push``).
 """
 import math
 from collections import namedtuple
@@ -26,6 +27,7 @@ LEG_COLUMNS = np.array([leg[:6] for leg in bd.LEGS], dtype=np.int64)
 LEG_FIRST_ROW = np.array([leg.first_row for leg in bd.LEGS], dtype=np.int64)
 LEG_TORQUES = np.array([[leg.hip_torque, leg.knee_torque, leg.ankle_torque] for leg in bd.LEGS], dtype=np.int64)
 ANGLE_COLUMNS = np.array(bd.ANGLES, dtype=np.int64)
+X_COLUMNS = np.array(bd.X_COORDS, dtype=np.int64)
 # Where C = ∂c/∂q can be non-zero (3 or 4 columns a row), read off the torch reference at a generic q.
 _GENERIC_Q = torch.full((1, bd.N_COORDS), 0.3, dtype=torch.float64)
 _PATTERN = bd.constraint_jacobian(bd.BodyParams(), _GENERIC_Q)[0].numpy() != 0
@@ -34,14 +36,18 @@ ROW_NONZERO_COLUMNS = np.array([np.flatnonzero(row).tolist() + [0] * (4 - row.su
 HIP_X, HIP_Y = bd.HIP_X, bd.HIP_Y
 
 
-# BodyParams as numba can read it (a named tuple of floats), I1 and I2 included.
-BodyConstants = namedtuple("BodyConstants", "M m1 m2 l1 l2 b1 b2 bk kk kg bg g alpha I1 I2")
+# BodyParams as numba can read it (a named tuple of floats), I1 and I2 included, the slope as the
+# ground's tangent (tx, ty), normal (nx, ny) and tan(slope) (body.ground_frame, body.ground_height).
+BODY_FIELDS = "M m1 m2 l1 l2 b1 b2 bk kk kg bg g alpha I1 I2"
+BodyConstants = namedtuple("BodyConstants", BODY_FIELDS + " tx ty nx ny tan_slope")
 FastParams = namedtuple("FastParams", "body inverse_mass weights tau tau_prime beta feedback_gains torque_gains")
 
 
 def pack_body(body: bd.BodyParams):
     """(BodyConstants, M⁻¹ diagonal (14,)): the body's parameters as numba arguments."""
-    constants = BodyConstants(*(float(getattr(body, name)) for name in BodyConstants._fields))
+    (tx, ty), (nx, ny) = bd.ground_frame(body)
+    constants = BodyConstants(*(float(getattr(body, name)) for name in BODY_FIELDS.split()),
+                              tx, ty, nx, ny, math.tan(body.slope))
     inverse_mass = 1.0 / bd.mass_diagonal(body, torch.zeros((), dtype=torch.float64)).numpy()
     return constants, inverse_mass
 
@@ -74,12 +80,15 @@ def _foot(body, q, qd, trig, leg):
 
 @njit(cache=True)
 def _ground_force(body, q, qd, trig, anchors, leg):
-    """(Fg_x, Fg_y) of a foot (body.ground_forces)."""
-    kg, bg = body.kg, body.bg
+    """(Fg_x, Fg_y, n·Fg) of a foot: world force and its normal part (body.ground_forces, body.normal_forces)."""
+    kg, bg, tx, ty, nx, ny = body.kg, body.bg, body.tx, body.ty, body.nx, body.ny
     x, y, xd, yd = _foot(body, q, qd, trig, leg)
-    if y >= 0:
-        return 0.0, 0.0
-    return -kg * (x - anchors[2 * leg]) - bg * xd, -kg * (y - anchors[2 * leg + 1]) + bg * max(0.0, -yd)
+    if nx * x + ny * y >= 0:
+        return 0.0, 0.0, 0.0
+    dx, dy = x - anchors[2 * leg], y - anchors[2 * leg + 1]
+    tangential = -kg * (tx * dx + ty * dy) - bg * (tx * xd + ty * yd)
+    normal = -kg * (nx * dx + ny * dy) + bg * max(0.0, -(nx * xd + ny * yd))
+    return tangential * tx + normal * nx, tangential * ty + normal * ny, normal
 
 
 @njit(cache=True)
@@ -124,7 +133,8 @@ def body_accelerations(body, inverse_mass, q, qd, trig, ground, torques, qdd, wo
     """q̈ of one walker into ``qdd`` (body.accelerations) for ground forces (Fg1, Fg2, Fg3, Fg4) and
     torques Tr1..Tr6; ``trig`` from _segment_trig(q), ``work`` scratch of BODY_WORK_SIZE whose C part
     is zero on first use. Usable by any numba controller: it knows nothing of the CPG."""
-    M, m1, m2, l1, l2, b1, b2, bk, kk, kg, bg, g, alpha, I1, I2 = body
+    M, m1, m2, l1, l2, b1, b2, bk, kk, g, alpha = (body.M, body.m1, body.m2, body.l1, body.l2, body.b1, body.b2,
+                                                   body.bk, body.kk, body.g, body.alpha)
     h1, h2 = l1 / 2, l2 / 2
     C = work[_C:_SCHUR].reshape((8, 14))
     schur = work[_SCHUR:_F_JOINT].reshape((8, 8))
@@ -237,10 +247,10 @@ def _walker_derivative(s, anchors, u0, params, ds, work):
     trig = work[_TRIG:_TORQUES].reshape((2, 4))
     torques, y, feed = work[_TORQUES:_Y], work[_Y:_FEED], work[_FEED:_BODY]
     _segment_trig(q, trig)
-    # Ground forces and contact hR = h(Fg2), hL = h(Fg4) (body.ground_forces, body.contact_flags).
+    # Ground forces and contact hR, hL = h(n·Fg) (body.ground_forces, body.contact_flags).
     fg_right, fg_left = _ground_force(body, q, qd, trig, anchors, 0), _ground_force(body, q, qd, trig, anchors, 1)
-    h_right = 1.0 if fg_right[1] > 0 else 0.0
-    h_left = 1.0 if fg_left[1] > 0 else 0.0
+    h_right = 1.0 if fg_right[2] > 0 else 0.0
+    h_left = 1.0 if fg_left[2] > 0 else 0.0
     _neurons(params, q, qd, u, v, u0, h_right, h_left, ds[U_START:V_START], ds[V_START:], torques, y, feed)
     ground = (fg_right[0], fg_right[1], fg_left[0], fg_left[1])
     body_accelerations(body, params.inverse_mass, q, qd, trig, ground, torques, ds[14:U_START], work[_BODY:])
@@ -279,13 +289,14 @@ def _record(body, s, anchor, trig, row, b, rec_hip, rec_angles, rec_contact):
     for k in range(4):
         rec_angles[row, b, k] = s[ANGLE_COLUMNS[k]]
     for leg in range(2):
-        rec_contact[row, b, leg] = _ground_force(body, q, qd, trig, anchor, leg)[1] > 0
+        rec_contact[row, b, leg] = _ground_force(body, q, qd, trig, anchor, leg)[2] > 0
 
 
 @njit(cache=True)
 def _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift):
     """Take the step s → new of walker b, or freeze it (``active`` False) if new is not finite;
-    then update its anchors, max |c| and min hip height, and freeze it if the hip is below fall_height."""
+    then update its anchors, max |c| and min hip height above the ground (body.hip_height), and freeze it if
+    that height is below fall_height."""
     for i in range(new.shape[0]):
         if not math.isfinite(new[i]):
             active[b] = False
@@ -293,29 +304,41 @@ def _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_
     s[:] = new
     q, qd = s[:14], s[14:28]
     _segment_trig(q, trig)
-    # Anchors follow a foot above ground and stay frozen below (body.update_anchors).
+    # Anchors follow a foot on or above the ground line and stay frozen below (body.update_anchors).
     for leg in range(2):
         x, y, _, _ = _foot(body, q, qd, trig, leg)
-        if y >= 0:
+        if body.nx * x + body.ny * y >= 0:
             anchor[2 * leg], anchor[2 * leg + 1] = x, y
     _joint_constraints(body, q, trig, c)
     for i in range(8):
         max_drift[b] = max(max_drift[b], abs(c[i]))
-    min_hip[b] = min(min_hip[b], s[HIP_Y])
-    if s[HIP_Y] < fall_height:
+    height = s[HIP_Y] - s[HIP_X] * body.tan_slope
+    min_hip[b] = min(min_hip[b], height)
+    if height < fall_height:
         active[b] = False
 
 
 @njit(cache=True)
+def _push(s, n, push_steps, push_dv):
+    """Every push due before step n: the x velocities (x1, x3, x6, x9, x12) of flat state s plus dv (body.push)."""
+    for p in range(push_steps.shape[0]):
+        if push_steps[p] == n:
+            for k in range(X_COLUMNS.shape[0]):
+                s[bd.N_COORDS + X_COLUMNS[k]] += push_dv[p]
+
+
+@njit(cache=True)
 def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, record_every, half_step,
-                fall_height, active, min_hip, max_drift, half_x, rec_hip, rec_angles, rec_contact):
+                fall_height, push_steps, push_dv, active, min_hip, max_drift, half_x, rec_hip, rec_angles,
+                rec_contact):
     """Advance B walkers from global step ``first_step`` by ``n_steps`` (simulate.simulate_walkers).
 
     ``states`` (B, N_STATE), ``anchors`` (B, 4) are updated in place. Before each global step n with
     n % record_every == 0 the walker is recorded into row n // record_every of rec_hip (·, B, 2),
     rec_angles (·, B, 4) and rec_contact (·, B, 2); before step ``half_step`` its hip x goes to
-    ``half_x``. A walker whose hip drops below ``fall_height`` or whose state turns non-finite
-    is frozen (``active`` set False); ``min_hip`` and ``max_drift`` (max |c|) accumulate per step.
+    ``half_x``. Pushes (push_steps (P,), push_dv (P,)) act just before their step. A walker whose hip
+    drops below ``fall_height`` above the ground or whose state turns non-finite is frozen (``active``
+    set False); ``min_hip`` and ``max_drift`` (max |c|) accumulate per step.
     """
     body = params.body
     work = np.zeros(WORK_SIZE)
@@ -332,6 +355,7 @@ def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, r
                 half_x[b] = s[HIP_X]
             if not active[b]:
                 continue
+            _push(s, n, push_steps, push_dv)
             _walker_step(s, anchor, u0[b], params, dt, use_rk4, new, stages, work)
             _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift)
 
@@ -343,13 +367,14 @@ _T_TRIG, _T_TORQUES, _T_PD, _T_BODY, TRACKING_WORK_SIZE = 0, 8, 14, 18, 18 + BOD
 
 
 @njit(cache=True)
-def _tracking_derivative(s, anchors, reference, half_steps, steps_per_sample, gains, torque_matrix, body,
+def _tracking_derivative(s, anchors, reference, half_steps, steps_per_sample, gains, torque_matrices, body,
                          inverse_mass, dt, ds, work):
-    """ds/dt of one PD-tracking walker at time half_steps · dt/2 into ``ds`` (closed_loop.tracking_torques).
+    """ds/dt of one PD-tracking walker at time half_steps · dt/2 into ``ds`` (closed_loop.pd_torques).
 
     The reference (T_ref, 4) is sampled every ``steps_per_sample`` body steps and linearly interpolated,
     θ̇_ref its slope on the interval (right-continuous at the samples); PD_i = Kp(θ_ref,i - θ_i) +
-    Kd(θ̇_ref,i - θ̇_i), Tr = torque_matrix @ PD. The index arithmetic is in integers, as in the torch path.
+    Kd(θ̇_ref,i - θ̇_i), Tr_j = (torque_matrices[h] @ PD)_j with h the contact of torque j's leg
+    (0 swing, 1 stance; rows 0, 2, 4 right, 1, 3, 5 left). Index arithmetic in integers, as in the torch path.
     """
     kp, kd = gains
     q, qd = s[:14], s[14:N_BODY_STATE]
@@ -363,24 +388,26 @@ def _tracking_derivative(s, anchors, reference, half_steps, steps_per_sample, ga
         difference = reference[k + 1, i] - reference[k, i]
         pd[i] = (kp * (reference[k, i] + w * difference - q[column])
                  + kd * (difference / (steps_per_sample * dt) - qd[column]))
-    for j in range(6):
-        torques[j] = 0.0
-        for i in range(4):
-            torques[j] += torque_matrix[j, i] * pd[i]
     _segment_trig(q, trig)
     fg_right, fg_left = _ground_force(body, q, qd, trig, anchors, 0), _ground_force(body, q, qd, trig, anchors, 1)
     ground = (fg_right[0], fg_right[1], fg_left[0], fg_left[1])
+    contact = (1 if fg_right[2] > 0 else 0, 1 if fg_left[2] > 0 else 0)
+    for j in range(6):
+        matrix = torque_matrices[contact[j % 2]]
+        torques[j] = 0.0
+        for i in range(4):
+            torques[j] += matrix[j, i] * pd[i]
     body_accelerations(body, inverse_mass, q, qd, trig, ground, torques, ds[14:N_BODY_STATE], work[_T_BODY:])
     ds[:14] = qd
 
 
 @njit(cache=True)
-def _tracking_step(s, anchors, reference, n, steps_per_sample, gains, torque_matrix, body, inverse_mass, dt,
+def _tracking_step(s, anchors, reference, n, steps_per_sample, gains, torque_matrices, body, inverse_mass, dt,
                    use_rk4, out, stages, work):
     """Step n of one PD-tracking walker into ``out`` (integrators.rk4_step / euler_step, through
     body.step with a controller); stages at half steps 2n, 2n+1, 2n+1, 2n+2. ``stages``: (5, N_BODY_STATE)."""
     k1, k2, k3, k4, trial = stages[0], stages[1], stages[2], stages[3], stages[4]
-    args = (steps_per_sample, gains, torque_matrix, body, inverse_mass, dt)
+    args = (steps_per_sample, gains, torque_matrices, body, inverse_mass, dt)
     _tracking_derivative(s, anchors, reference, 2 * n, *args, k1, work)
     if not use_rk4:
         for i in range(N_BODY_STATE):
@@ -400,12 +427,12 @@ def _tracking_step(s, anchors, reference, n, steps_per_sample, gains, torque_mat
 
 
 @njit(cache=True)
-def run_tracking(states, anchors, references, steps_per_sample, gains, torque_matrix, body, inverse_mass, dt,
-                 use_rk4, first_step, n_steps, record_every, half_step, fall_height, active, min_hip, max_drift,
-                 half_x, rec_hip, rec_angles, rec_contact):
+def run_tracking(states, anchors, references, steps_per_sample, gains, torque_matrices, body, inverse_mass, dt,
+                 use_rk4, first_step, n_steps, record_every, half_step, fall_height, push_steps, push_dv, active,
+                 min_hip, max_drift, half_x, rec_hip, rec_angles, rec_contact):
     """Advance B PD-tracking walkers (closed_loop.track_reference) from global step ``first_step`` by
     ``n_steps``; ``states`` (B, N_BODY_STATE), ``anchors`` (B, 4) in place, ``references`` (B, T_ref, 4).
-    Recording and freezing exactly as ``run_walkers``."""
+    Recording, pushing and freezing exactly as ``run_walkers``."""
     work = np.zeros(TRACKING_WORK_SIZE)
     stages = np.empty((5, N_BODY_STATE))
     new = np.empty(N_BODY_STATE)
@@ -420,6 +447,7 @@ def run_tracking(states, anchors, references, steps_per_sample, gains, torque_ma
                 half_x[b] = s[HIP_X]
             if not active[b]:
                 continue
-            _tracking_step(s, anchor, reference, n, steps_per_sample, gains, torque_matrix, body, inverse_mass,
+            _push(s, n, push_steps, push_dv)
+            _tracking_step(s, anchor, reference, n, steps_per_sample, gains, torque_matrices, body, inverse_mass,
                            dt, use_rk4, new, stages, work)
             _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift)

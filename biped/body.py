@@ -28,6 +28,9 @@ class BodyParams:
     kg = 10000 N/m ground spring, bg = 1000 N·s/m ground damper, g = 9.8 m/s².
     I1 = m1 l1²/12, I2 = m2 l2²/12: thesis (4.1) and Appendix A (uniform rods about their centres).
     alpha = 50 1/s: Baumgarte constraint stabilisation, SPEC §4 (not in the thesis).
+    slope = 0 rad: inclination of the ground line y_g(x) = x tan(slope), uphill along +x for a positive
+    slope (a perturbation, not in the thesis); gravity stays vertical in the world frame.
+    An added payload is a larger hip mass M; ``kg`` is the ground stiffness.
     """
 
     M: float = 48.0
@@ -43,6 +46,7 @@ class BodyParams:
     bg: float = 1000.0
     g: float = 9.8
     alpha: float = 50.0
+    slope: float = 0.0
 
     @property
     def I1(self) -> float:
@@ -77,6 +81,7 @@ RIGHT = Leg(2, 3, 4, 8, 9, 10, 0, 0, 2, 4)
 LEFT = Leg(5, 6, 7, 11, 12, 13, 4, 1, 3, 5)
 LEGS = (RIGHT, LEFT)
 ANGLES = (RIGHT.thigh_angle, LEFT.thigh_angle, RIGHT.shank_angle, LEFT.shank_angle)  # θ1..θ4
+X_COORDS = (HIP_X,) + tuple(column for leg in LEGS for column in (leg.thigh_x, leg.shank_x))  # x1, x3, x9, x6, x12 (0-based 0, 2, 8, 5, 11)
 N_COORDS, N_CONSTRAINTS, N_TORQUES = 14, 8, 6
 
 
@@ -161,33 +166,75 @@ def feet(params: BodyParams, q: torch.Tensor, qd: torch.Tensor):
     return torch.stack(position, dim=-1), torch.stack(velocity, dim=-1)
 
 
-def ground_forces(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
-    """(Fg1, Fg2, Fg3, Fg4) (B, 4) on the right and left feet, SPEC §4 "Ground" (flat, y_g = 0).
+def ground_frame(params: BodyParams):
+    """(tangent, normal) of the ground line as (cos, sin) pairs: t = (cos s, sin s), n = (-sin s, cos s)."""
+    cos_s, sin_s = math.cos(params.slope), math.sin(params.slope)
+    return (cos_s, sin_s), (-sin_s, cos_s)
 
-    Below ground: Fg_x = -kg (x - x0) - bg ẋ, Fg_y = -kg (y - y0) + bg f(-ẏ); above ground: 0.
+
+def ground_height(params: BodyParams, x: torch.Tensor) -> torch.Tensor:
+    """y_g(x) = x tan(slope), the ground under the point x."""
+    return x * math.tan(params.slope)
+
+
+def hip_height(params: BodyParams, q: torch.Tensor) -> torch.Tensor:
+    """Height of the hip above the ground under it, x2 - y_g(x1) (B,); x2 itself on flat ground."""
+    return q[:, HIP_Y] - ground_height(params, q[:, HIP_X])
+
+
+def ground_forces(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
+    """(Fg1, Fg2, Fg3, Fg4) (B, 4) on the right and left feet, world frame, SPEC §4 "Ground".
+
+    The spring-damper acts along the ground's tangent t and normal n: with the foot p, its anchor p0,
+    ξ = t·(p - p0), η = n·(p - p0): F_t = -kg ξ - bg t·ṗ, F_n = -kg η + bg f(-n·ṗ) while the foot is
+    below the ground line (n·p < 0), else 0; Fg = F_t t + F_n n. On flat ground (t = x̂, n = ŷ)
+    these are SPEC's Fg_x = -kg (x - x0) - bg ẋ, Fg_y = -kg (y - y0) + bg f(-ẏ), bit for bit.
     """
+    (tx, ty), (nx, ny) = ground_frame(params)
     position, velocity = feet(params, q, qd)
     forces = []
     for side in (0, 2):
-        x, y, xd, yd = position[:, side], position[:, side + 1], velocity[:, side], velocity[:, side + 1]
-        below = y < 0
-        fx = -params.kg * (x - anchors[:, side]) - params.bg * xd
-        fy = -params.kg * (y - anchors[:, side + 1]) + params.bg * ramp(-yd)
+        dx, dy = position[:, side] - anchors[:, side], position[:, side + 1] - anchors[:, side + 1]
+        xd, yd = velocity[:, side], velocity[:, side + 1]
+        below = nx * position[:, side] + ny * position[:, side + 1] < 0
+        tangential = -params.kg * (tx * dx + ty * dy) - params.bg * (tx * xd + ty * yd)
+        normal = -params.kg * (nx * dx + ny * dy) + params.bg * ramp(-(nx * xd + ny * yd))
+        fx, fy = tangential * tx + normal * nx, tangential * ty + normal * ny
         forces += [torch.where(below, fx, torch.zeros_like(fx)), torch.where(below, fy, torch.zeros_like(fy))]
     return torch.stack(forces, dim=-1)
 
 
-def contact_flags(ground: torch.Tensor) -> torch.Tensor:
-    """(hR, hL) = (h(Fg2), h(Fg4)) (B, 2) from ground forces (B, 4), SPEC §4."""
-    return step_function(ground[:, 1::2])
+def normal_forces(params: BodyParams, ground: torch.Tensor) -> torch.Tensor:
+    """n·Fg (B, 2) of the right and left feet from ground forces (B, 4): Fg2, Fg4 on flat ground."""
+    _, (nx, ny) = ground_frame(params)
+    return nx * ground[:, 0::2] + ny * ground[:, 1::2]
+
+
+def contact_flags(params: BodyParams, ground: torch.Tensor) -> torch.Tensor:
+    """(hR, hL) (B, 2): h of each foot's normal ground force, h(Fg2), h(Fg4) on flat ground (SPEC §4)."""
+    return step_function(normal_forces(params, ground))
 
 
 def update_anchors(params: BodyParams, q: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
-    """Touchdown anchors after a step: each follows its foot while the foot is above ground (y >= 0)
-    and stays frozen while below (SPEC §4, no-slip touchdown point)."""
+    """Touchdown anchors after a step: each follows its foot while the foot is on or above the ground
+    line (n·p >= 0) and stays frozen while below (SPEC §4, no-slip touchdown point)."""
+    _, (nx, ny) = ground_frame(params)
     position, _ = feet(params, q, torch.zeros_like(q))
-    above = (position[:, 1::2] >= 0).repeat_interleave(2, dim=1)
+    above = (nx * position[:, 0::2] + ny * position[:, 1::2] >= 0).repeat_interleave(2, dim=1)
     return torch.where(above, position, anchors)
+
+
+def push(state: BodyState, dv) -> BodyState:
+    """A whole-body horizontal velocity change: every translational x velocity (x1, x3, x6, x9, x12)
+    plus ``dv`` (a number or (B,) m/s). The joint constraints' x rows (so C q̇) and the angles' rates
+    are unchanged, and the momentum changes by (M + 2 m1 + 2 m2) dv. It is the same perturbation at
+    any phase of the gait; an impulse on the hip alone would be shared out by the constraints into
+    segment spins that depend on the posture at that instant.
+    """
+    dv = torch.as_tensor(dv, dtype=state.qd.dtype, device=state.qd.device).reshape(-1, 1)
+    qd = state.qd.clone()
+    qd[:, X_COORDS] += dv
+    return BodyState(state.q, qd, state.anchors)
 
 
 def applied_forces(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, ground: torch.Tensor,
@@ -248,10 +295,16 @@ def initial_state(params: BodyParams, batch: int, hip_height: float = 1.09,
                   thigh_angles=(0.45 * math.pi, 0.57 * math.pi), shank_angles=(0.45 * math.pi, 0.57 * math.pi),
                   hip_x: float = 0.0, dtype=torch.float64, device=None) -> BodyState:
     """The standing start of Appendix A / SPEC §4: x1 = 0, x2 = 1.09, x5 = x11 = 0.45π,
-    x8 = x14 = 0.57π, centres from the constraints, velocities 0, anchors at the feet."""
+    x8 = x14 = 0.57π, centres from the constraints, velocities 0, anchors at the feet.
+
+    On a slope the whole posture is lifted by the most either foot's x would sink it, max(0, x_foot
+    tan(slope)), so that neither foot starts closer to the ground line than on flat ground."""
     if batch < 1:
         raise ValueError(f"batch must be a positive number of walkers, got {batch}")
     h1, h2 = params.l1 / 2, params.l2 / 2
+    foot_x = [hip_x + params.l1 * math.cos(thigh) + params.l2 * math.cos(shank)
+              for thigh, shank in zip(thigh_angles, shank_angles)]
+    hip_height = hip_height + max(0.0, *(x * math.tan(params.slope) for x in foot_x))
     q = torch.zeros(batch, N_COORDS, dtype=dtype, device=device)
     q[:, HIP_X], q[:, HIP_Y] = hip_x, hip_height
     for leg, thigh, shank in zip(LEGS, thigh_angles, shank_angles):

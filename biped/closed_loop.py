@@ -8,6 +8,10 @@ Tr1..Tr6 (body.py's convention: thigh moment Tr_hip + Tr_knee, shank moment −T
 - ``pd_law="segment"`` (the default, SPEC §6): each segment gets its own PD torque.
   Tr1 = I1 PD1, Tr2 = I1 PD2 (thigh net I1 PD1, I1 PD2); Tr3 = Tr4 = 0;
   Tr5 = −I2 PD3, Tr6 = −I2 PD4 (shank net I2 PD3, I2 PD4, applied through the ankle).
+- ``pd_law="contact"``: the segment law where the actuators have something to push against. In stance
+  (h(n·Fg) = 1, the foot on the ground) it is the segment law; in swing the ankle torque is zero and
+  the shank's PD torque comes through the knee, Tr3 = −I2 PD3 (Tr4 = −I2 PD4), whose reaction +Tr3
+  acts on the thigh (thigh net I1 PD1 − I2 PD3). docs/pd_laws.md derives it and compares the laws.
 - ``pd_law="literal"``: (4.10) as printed, Tr1 = I1 PD1, Tr3 = I1 PD1 − I2 PD3, Tr5 = I2 PD3 (left leg
   alike). With these signs the shank's net torque is −Tr3 − Tr5 = −I1 PD1: no restoring torque on the
   shank at all, and the robot diverges within a second even replaying the CPG's own angles. Unstable;
@@ -38,7 +42,7 @@ from . import simulate as sim
 from .integrators import check_dt, check_integrator
 from .task import network_inputs
 
-PD_LAWS = ("segment", "literal")
+PD_LAWS = ("segment", "contact", "literal")
 KP, KD = 7000.0, 700.0  # thesis §4.5, "chosen by trial-and-error"
 
 
@@ -56,19 +60,25 @@ class ClosedLoopResult(sim.WalkResult):
     pd_law: str
 
 
-def torque_matrix(pd_law: str, body: bd.BodyParams = bd.BodyParams()) -> torch.Tensor:
-    """G (6, 4) with (Tr1..Tr6) = G (PD1..PD4): the segment law of SPEC §6 or (4.10) as printed."""
+def torque_matrices(pd_law: str, body: bd.BodyParams = bd.BodyParams()) -> torch.Tensor:
+    """G (2, 6, 4), G[h] for a leg in swing (h = 0) or stance (h = 1): (Tr1..Tr6) = G[h] (PD1..PD4), each
+    torque's row taking its own leg's contact (rows 0, 2, 4 right; 1, 3, 5 left). The segment law of
+    SPEC §6 and (4.10) as printed ignore contact (G[0] = G[1]); the contact law moves the shank's
+    torque from the ankle (stance) to the knee (swing)."""
     if pd_law not in PD_LAWS:
         raise ValueError(f"unknown pd_law {pd_law!r}; choose one of {PD_LAWS}")
     I1, I2 = body.I1, body.I2
-    G = torch.zeros(6, 4, dtype=torch.float64)
-    G[0, 0] = G[1, 1] = I1                     # Tr1 = I1 PD1, Tr2 = I1 PD2 (both laws)
+    G = torch.zeros(2, 6, 4, dtype=torch.float64)
+    G[:, 0, 0] = G[:, 1, 1] = I1               # Tr1 = I1 PD1, Tr2 = I1 PD2 (every law)
     if pd_law == "segment":
-        G[4, 2] = G[5, 3] = -I2                # Tr5 = -I2 PD3, Tr6 = -I2 PD4; Tr3 = Tr4 = 0
+        G[:, 4, 2] = G[:, 5, 3] = -I2          # Tr5 = -I2 PD3, Tr6 = -I2 PD4; Tr3 = Tr4 = 0
+    elif pd_law == "contact":
+        G[1, 4, 2] = G[1, 5, 3] = -I2          # stance: Tr5 = -I2 PD3, Tr6 = -I2 PD4, as the segment law
+        G[0, 2, 2] = G[0, 3, 3] = -I2          # swing: Tr3 = -I2 PD3, Tr4 = -I2 PD4, ankles 0
     else:
-        G[2, 0], G[2, 2] = I1, -I2             # Tr3 = I1 PD1 - I2 PD3
-        G[3, 1], G[3, 3] = I1, -I2             # Tr4 = I1 PD2 - I2 PD4
-        G[4, 2] = G[5, 3] = I2                 # Tr5 = I2 PD3, Tr6 = I2 PD4
+        G[:, 2, 0], G[:, 2, 2] = I1, -I2       # Tr3 = I1 PD1 - I2 PD3
+        G[:, 3, 1], G[:, 3, 3] = I1, -I2       # Tr4 = I1 PD2 - I2 PD4
+        G[:, 4, 2] = G[:, 5, 3] = I2           # Tr5 = I2 PD3, Tr6 = I2 PD4
     return G
 
 
@@ -84,11 +94,14 @@ def interpolate_reference(reference: torch.Tensor, steps_per_sample: int, dt: fl
 
 
 def pd_torques(q: torch.Tensor, qd: torch.Tensor, theta_ref: torch.Tensor, theta_rate_ref: torch.Tensor,
-               G: torch.Tensor, kp: float = KP, kd: float = KD) -> torch.Tensor:
-    """Tr1..Tr6 (B, 6) = G PD with PD_i = Kp (θ_ref,i − θ_i) + Kd (θ̇_ref,i − θ̇_i), (4.10) / SPEC §6."""
+               G: torch.Tensor, contact: torch.Tensor, kp: float = KP, kd: float = KD) -> torch.Tensor:
+    """Tr1..Tr6 (B, 6) = G[h] PD with PD_i = Kp (θ_ref,i − θ_i) + Kd (θ̇_ref,i − θ̇_i), (4.10) / SPEC §6;
+    G (2, 6, 4) from ``torque_matrices``, h of each torque's leg from ``contact`` (B, 2) = (hR, hL)."""
     angles = list(bd.ANGLES)
     pd = kp * (theta_ref - q[:, angles]) + kd * (theta_rate_ref - qd[:, angles])
-    return pd @ G.to(pd).T
+    G = G.to(pd)
+    swing, stance = pd @ G[0].T, pd @ G[1].T
+    return torch.where(contact[:, [0, 1, 0, 1, 0, 1]] > 0, stance, swing)
 
 
 def load_network(path) -> LeakyRNN:
@@ -129,18 +142,18 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
                     u0: Optional[Union[Sequence[float], torch.Tensor]] = None, pd_law: str = "segment",
                     kp: float = KP, kd: float = KD, dt: float = 1e-4, integrator: str = "rk4",
                     record_hz: float = 100.0, body: bd.BodyParams = bd.BodyParams(), backend: str = "auto",
-                    fall_height: float = 0.6,
+                    fall_height: float = 0.6, pushes: Sequence = (),
                     progress: Optional[Callable[[int, int], None]] = None) -> ClosedLoopResult:
     """Walk B bipeds from the standing start for ``seconds``, each following its column of
     ``reference`` (T_ref, B, 4), sample k at k / reference_hz, through the PD law ``pd_law``.
 
     reference_hz must divide the body's step rate 1/dt and the reference must reach ``seconds``.
     ``u0`` only labels the walkers. Fallen walkers (hip below ``fall_height``, or a non-finite state)
-    are frozen and flagged as in ``simulate_walkers``; ``progress(done, total)`` as there.
+    are frozen and flagged as in ``simulate_walkers``; ``pushes`` and ``progress(done, total)`` as there.
     """
     dt = check_dt(dt)
     check_integrator(integrator)
-    G = torque_matrix(pd_law, body)
+    G = torque_matrices(pd_law, body)
     for name, gain in (("kp", kp), ("kd", kd)):
         if not (math.isfinite(gain) and gain >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {gain}")
@@ -150,6 +163,7 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
     if not torch.isfinite(reference).all():
         raise ValueError("reference must be finite")
     n_steps, record_every = sim.count_steps(seconds, dt, record_hz)
+    pushes = sim.check_pushes(pushes, seconds, dt)
     _, steps_per_sample = sim.count_steps(seconds, dt, reference_hz)  # reference_hz must divide 1/dt
     if (reference.shape[0] - 1) * steps_per_sample < n_steps:
         raise ValueError(f"the reference covers {(reference.shape[0] - 1) / reference_hz:g} s, "
@@ -163,18 +177,18 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
     start = bd.initial_state(body, batch, device=reference.device)
     if backend == "numba":
         outputs = _run_numba(start, reference, steps_per_sample, G, kp, kd, body, dt, integrator, n_steps,
-                             record_every, fall_height, progress)
+                             record_every, fall_height, pushes, progress)
     else:
         G = G.to(reference.device)
 
-        def controller(t, q, qd):
-            theta_ref, theta_rate_ref = interpolate_reference(reference, steps_per_sample, dt, round(2 * t / dt))
-            return pd_torques(q, qd, theta_ref, theta_rate_ref, G, kp, kd)
-
         def advance(n, state):
+            def controller(t, q, qd):  # the anchors are frozen over the step (body.step)
+                theta_ref, theta_rate_ref = interpolate_reference(reference, steps_per_sample, dt, round(2 * t / dt))
+                contact = bd.contact_flags(body, bd.ground_forces(body, q, qd, state.anchors))
+                return pd_torques(q, qd, theta_ref, theta_rate_ref, G, contact, kp, kd)
             return bd.step(body, state, controller, dt, n * dt, integrator)
 
-        outputs = sim.run_torch(start, advance, body, n_steps, record_every, fall_height, progress)
+        outputs = sim.run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes)
     angles = outputs[1][1]
     recorded_reference = torch.stack([interpolate_reference(reference, steps_per_sample, dt,
                                                             2 * row * record_every)[0].cpu()
@@ -187,14 +201,15 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
 def drive_with_network(network, u0: Union[Sequence[float], torch.Tensor], seconds: float = 10.0,
                        **options) -> ClosedLoopResult:
     """Walk one biped per u0 driven by a trained ``LeakyRNN`` (SPEC §6); ``options`` go to
-    ``track_reference`` (pd_law, kp, kd, dt, integrator, record_hz, body, backend, fall_height, progress)."""
+    ``track_reference`` (pd_law, kp, kd, dt, integrator, record_hz, body, backend, fall_height, pushes,
+    progress)."""
     u0 = sim.check_u0(u0)
     reference = network_reference(network, u0, seconds)
     return track_reference(reference, 1.0 / network.dt, seconds, u0=u0, **options)
 
 
 def _run_numba(start, reference, steps_per_sample, G, kp, kd, body, dt, integrator, n_steps, record_every,
-               fall_height, progress):
+               fall_height, pushes, progress):
     """Drive ``_fast.run_tracking`` chunk by chunk; returns what ``simulate.run_torch`` returns."""
     from . import _fast  # only reached when resolve_backend found numba
     states = torch.cat([start.q, start.qd], dim=1).numpy().copy()
@@ -202,12 +217,13 @@ def _run_numba(start, reference, steps_per_sample, G, kp, kd, body, dt, integrat
     references = reference.permute(1, 0, 2).contiguous().numpy()
     books = sim.numba_books(states, n_steps, record_every)
     constants, inverse_mass = _fast.pack_body(body)
-    matrix = G.numpy().copy()
+    matrices = G.numpy().copy()
+    push_steps, push_dv = sim.push_arrays(pushes)
 
     def run_chunk(first, chunk):
-        _fast.run_tracking(states, anchors, references, steps_per_sample, (float(kp), float(kd)), matrix,
+        _fast.run_tracking(states, anchors, references, steps_per_sample, (float(kp), float(kd)), matrices,
                            constants, inverse_mass, dt, integrator == "rk4", first, chunk, record_every,
-                           n_steps // 2, fall_height, *books)
+                           n_steps // 2, fall_height, push_steps, push_dv, *books)
 
     sim.run_in_chunks(n_steps, progress, run_chunk)
     s = torch.from_numpy(states)

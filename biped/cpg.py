@@ -110,7 +110,7 @@ def joint_torques(cpg: CPGParams, u: torch.Tensor, contact: torch.Tensor) -> tor
 def walker_derivative(body_params: bd.BodyParams, cpg: CPGParams, q, qd, u, v, anchors, u0):
     """(q̇, q̈, u̇, v̇) of the coupled body + rhythm generator, contact read from the ground forces."""
     ground = bd.ground_forces(body_params, q, qd, anchors)
-    contact = bd.contact_flags(ground)
+    contact = bd.contact_flags(body_params, ground)
     u_rate, v_rate = neuron_derivative(cpg, u, v, u0, sensory_feedback(cpg, q, qd, contact))
     qdd = bd.accelerations(body_params, q, qd, ground, joint_torques(cpg, u, contact))
     return qd, qdd, u_rate, v_rate

@@ -38,7 +38,8 @@ class WalkResult:
     contact (T, B, 2) bool, (right, left) = (h(Fg2), h(Fg4)). Sample k is the state at k / record_hz,
     for every such time before the end (T = ceil(seconds · record_hz)); the final state is ``final_state``.
     Per walker (B,): speed = mean hip speed over the second half (m/s), distance = hip travel (m),
-    fell (bool), min_hip_height (m), max_constraint_drift = max |c(q)| over every step (m).
+    fell (bool), min_hip_height = lowest hip height above the ground under it (m),
+    max_constraint_drift = max |c(q)| over every step (m).
     A fallen walker is frozen from the step it fell, so its speed and distance stop there.
     final_state: the walkers' state at the end (float64, on the CPU for the numba backend).
     """
@@ -96,13 +97,34 @@ def count_steps(seconds: float, dt: float, record_hz: float):
     return n_steps, record_every
 
 
+def check_pushes(pushes, seconds: float, dt: float) -> list:
+    """[(step, dv)] for pushes [(time s, dv m/s)]: each time within the walk, 0 <= T < seconds, each
+    dv finite; the push acts just before the step starting at round(T / dt) (``body.push``)."""
+    checked = []
+    for time, dv in pushes:
+        time, dv = float(time), float(dv)
+        if not (0 <= time < seconds):
+            raise ValueError(f"push time {time:g} s lies outside the walk; it must satisfy 0 <= T < {seconds:g}")
+        if not math.isfinite(dv):
+            raise ValueError(f"push velocity change must be finite, got {dv}")
+        checked.append((round(time / dt), dv))
+    return checked
+
+
+def push_arrays(pushes: list):
+    """(steps (P,) int64, dv (P,) float64) of checked pushes, as the ``_fast`` loops take them."""
+    return (np.array([step for step, _ in pushes], dtype=np.int64),
+            np.array([dv for _, dv in pushes], dtype=np.float64))
+
+
 def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 10.0, dt: float = 1e-4,
                      integrator: str = "rk4", record_hz: float = 100.0, body: bd.BodyParams = bd.BodyParams(),
                      cpg: cp.CPGParams = cp.CPGParams(), backend: str = "auto", fall_height: float = 0.6,
-                     progress: Optional[Callable[[int, int], None]] = None) -> WalkResult:
+                     pushes: Sequence = (), progress: Optional[Callable[[int, int], None]] = None) -> WalkResult:
     """Walk one CPG-driven biped per entry of ``u0`` for ``seconds`` from the standing start.
 
-    ``progress(steps_done, steps_total)`` is called after every chunk of steps, e.g.
+    ``pushes``: (time s, dv m/s) pairs, whole-body horizontal velocity changes (``body.push``) of every
+    walker. ``progress(steps_done, steps_total)`` is called after every chunk of steps, e.g.
     ``bar = tqdm(total=round(seconds / dt)); progress=lambda done, total: bar.update(done - bar.n)``.
     """
     u0 = check_u0(u0)
@@ -110,15 +132,17 @@ def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 
     check_integrator(integrator)
     backend = resolve_backend(backend, u0.device)
     n_steps, record_every = count_steps(seconds, dt, record_hz)
+    pushes = check_pushes(pushes, seconds, dt)
     dtype = u0.dtype if u0.dtype.is_floating_point else torch.float64
     start = cp.initial_state(body, u0.numel(), dtype=dtype, device=u0.device)
     tonic = u0.to(dtype)
     if backend == "numba":
-        outputs = _run_numba(start, tonic, body, cpg, dt, integrator, n_steps, record_every, fall_height, progress)
+        outputs = _run_numba(start, tonic, body, cpg, dt, integrator, n_steps, record_every, fall_height, pushes,
+                             progress)
     else:
         def advance(n, state):
             return cp.walker_step(body, cpg, state, tonic, dt, integrator)
-        outputs = run_torch(start, advance, body, n_steps, record_every, fall_height, progress)
+        outputs = run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes)
     return walk_result(WalkResult, u0, start, outputs, n_steps, record_every, dt, record_hz, integrator)
 
 
@@ -136,17 +160,18 @@ def walk_result(result_type, u0, start, outputs, n_steps, record_every, dt, reco
         final_state=final_state, record_hz=float(record_hz), dt=dt, integrator=integrator, **extra)
 
 
-def _run_numba(start, u0, body, cpg, dt, integrator, n_steps, record_every, fall_height, progress):
+def _run_numba(start, u0, body, cpg, dt, integrator, n_steps, record_every, fall_height, pushes, progress):
     """Drive ``_fast.run_walkers`` chunk by chunk; returns what ``run_torch`` returns."""
     states = torch.cat([start.body.q, start.body.qd, start.u, start.v], dim=1).double().numpy().copy()
     anchors = start.body.anchors.double().numpy().copy()
     books = numba_books(states, n_steps, record_every)
     params = _fast.pack(body, cpg)
     u0_array = u0.double().numpy().copy()
+    push_steps, push_dv = push_arrays(pushes)
 
     def run_chunk(first, chunk):
         _fast.run_walkers(states, anchors, u0_array, params, dt, integrator == "rk4", first, chunk, record_every,
-                          n_steps // 2, fall_height, *books)
+                          n_steps // 2, fall_height, push_steps, push_dv, *books)
 
     run_in_chunks(n_steps, progress, run_chunk)
     s = torch.from_numpy(states)
@@ -186,33 +211,43 @@ def body_of(state) -> bd.BodyState:
     return state if isinstance(state, bd.BodyState) else state.body
 
 
-def run_torch(start, advance, body, n_steps, record_every, fall_height, progress):
-    """The reference loop, same recording and freezing rules as ``_fast.run_walkers``.
+def with_body(state, body_state: bd.BodyState):
+    """``state`` with its body replaced: a ``cpg.WalkerState``'s body, or the BodyState itself."""
+    return body_state if isinstance(state, bd.BodyState) else state._replace(body=body_state)
+
+
+def run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes=()):
+    """The reference loop, same recording, pushing and freezing rules as ``_fast.run_walkers``.
 
     ``start`` is a ``cpg.WalkerState`` or a ``body.BodyState`` (a walker with no controller state);
-    ``advance(n, state)`` returns the state after global step n (e.g. ``cpg.walker_step``).
+    ``advance(n, state)`` returns the state after global step n (e.g. ``cpg.walker_step``); ``pushes``
+    [(step, dv)] from ``check_pushes``. The hip's height is measured above the ground under it.
     Returns (final state, (hip, angles, contact), half_x, active, min_hip, drift).
     """
     state = start
     q = body_of(state).q
     active = torch.ones(q.shape[0], dtype=torch.bool, device=q.device)
-    min_hip, drift, half_x = q[:, bd.HIP_Y].clone(), torch.zeros_like(q[:, 0]), torch.zeros_like(q[:, 0])
+    min_hip, drift, half_x = bd.hip_height(body, q).clone(), torch.zeros_like(q[:, 0]), torch.zeros_like(q[:, 0])
     hip, angles, contact = [], [], []
     for n in range(n_steps):
         q, qd, anchors = body_of(state)
         if n % record_every == 0:
             hip.append(q[:, [bd.HIP_X, bd.HIP_Y]])
             angles.append(q[:, list(bd.ANGLES)])
-            contact.append(bd.contact_flags(bd.ground_forces(body, q, qd, anchors)).bool())
+            contact.append(bd.contact_flags(body, bd.ground_forces(body, q, qd, anchors)).bool())
         if n == n_steps // 2:
             half_x = q[:, bd.HIP_X].clone()
+        for step, dv in pushes:
+            if step == n:
+                state = _select(active, with_body(state, bd.push(body_of(state), dv)), state)
         new = advance(n, state)
         moving = active & torch.isfinite(torch.cat(_leaves(new), dim=1)).all(dim=1)
         state = _select(moving, new, state)
         new_q = body_of(state).q
         drift = torch.where(moving, torch.maximum(drift, bd.joint_constraints(body, new_q).abs().amax(dim=1)), drift)
-        min_hip = torch.where(moving, torch.minimum(min_hip, new_q[:, bd.HIP_Y]), min_hip)
-        active = moving & (new_q[:, bd.HIP_Y] >= fall_height)
+        height = bd.hip_height(body, new_q)
+        min_hip = torch.where(moving, torch.minimum(min_hip, height), min_hip)
+        active = moving & (height >= fall_height)
         if progress is not None and ((n + 1) % CHUNK_STEPS == 0 or n + 1 == n_steps):
             progress(n + 1, n_steps)
     recorded = (torch.stack(hip).cpu(), torch.stack(angles).cpu(), torch.stack(contact).cpu())

@@ -96,7 +96,7 @@ def test_ground_force_only_below_ground_and_anchor_frozen_there():
     feet, _ = bd.feet(P, q, qd)
     expected_fy = -P.kg * (feet[:, 1::2] - state.anchors[:, 1::2]) + P.bg * 0.1
     assert torch.allclose(ground[:, 1::2], expected_fy) and (ground[:, 1::2] > 0).all()
-    assert torch.equal(bd.contact_flags(ground), torch.ones(1, 2, dtype=torch.float64))
+    assert torch.equal(bd.contact_flags(P, ground), torch.ones(1, 2, dtype=torch.float64))
     assert torch.equal(bd.update_anchors(P, q, state.anchors), state.anchors)          # frozen below
     assert torch.equal(bd.ground_forces(P, state.q, qd, state.anchors), torch.zeros(1, 4, dtype=torch.float64))
     moved = state.q.clone()

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from biped import body as bd
-from biped.closed_loop import (drive_with_network, interpolate_reference, network_reference, torque_matrix,
+from biped.closed_loop import (drive_with_network, interpolate_reference, network_reference, torque_matrices,
                                track_reference)
 from biped.simulate import simulate_walkers
 from biped.task import network_inputs
@@ -60,13 +60,17 @@ def test_a_fallen_walker_does_not_disturb_the_batch(cpg_angles):
 
 
 def test_pd_laws_give_the_spec_net_segment_torques():
-    """Net moments (body.py: thigh Tr_hip + Tr_knee, shank -Tr_knee - Tr_ankle) per unit PD."""
+    """Net moments (body.py: thigh Tr_hip + Tr_knee, shank -Tr_knee - Tr_ankle) per unit PD, right leg,
+    for a leg in swing (h = 0) and in stance (h = 1)."""
     p = bd.BodyParams()
-    for law, thigh, shank in (("segment", [p.I1, 0, 0, 0], [0, 0, p.I2, 0]),
-                              ("literal", [2 * p.I1, 0, -p.I2, 0], [-p.I1, 0, 0, 0])):
-        G = torque_matrix(law, p)
-        assert torch.allclose(G[0] + G[2], torch.tensor(thigh, dtype=torch.float64))
-        assert torch.allclose(-G[2] - G[4], torch.tensor(shank, dtype=torch.float64))
+    segment = ([p.I1, 0, 0, 0], [0, 0, p.I2, 0])
+    for law, swing, stance in (("segment", segment, segment),
+                               ("contact", ([p.I1, 0, -p.I2, 0], [0, 0, p.I2, 0]), segment),
+                               ("literal", *[([2 * p.I1, 0, -p.I2, 0], [-p.I1, 0, 0, 0])] * 2)):
+        for G, (thigh, shank) in zip(torque_matrices(law, p), (swing, stance)):
+            assert torch.allclose(G[0] + G[2], torch.tensor(thigh, dtype=torch.float64))
+            assert torch.allclose(-G[2] - G[4], torch.tensor(shank, dtype=torch.float64))
+    assert torque_matrices("contact", p)[0, 4:].abs().sum() == 0   # no ankle torque in the air
 
 
 def test_reference_is_interpolated_linearly_with_its_slope():
