@@ -19,8 +19,9 @@ falls and hip heights measured above the ground under the hip); --payload adds t
 The rnn controller computes the network's angles at 100 Hz and makes the body follow them through
 PD controllers at 10 kHz (``biped.closed_loop``); the CPG is simulated at the same u0 too, to compare.
 Writes into --out: summary.json (per u0: speed over the second half, distance, fell, min_hip_height,
-max_constraint_drift; rnn: tracking_error, RMS of the angles against the CPG's, and
-reference_tracking_error, against the network's own), postures.png (stick figures every 0.05 s over
+max_constraint_drift; rnn: tracking_error, RMS of the angles against the CPG's,
+reference_tracking_error, against the network's own, and the CPG's own metrics under "cpg"; the
+perturbations), postures.png (stick figures every 0.05 s over
 the first 5 s, like Figures 4.6/4.7), angles.png (θ1..θ4 over time) and with --gif walk.gif.
 """
 
@@ -128,6 +129,7 @@ def summarise(args, walk, cpg) -> dict:
         if cpg is not None:
             entry["tracking_error"] = (walk.angles[:, b] - cpg.angles[:, b]).pow(2).mean().sqrt().item()
             entry["reference_tracking_error"] = walk.tracking_error[b].item()
+            entry["cpg"] = {name: getattr(cpg, name)[b].item() for name in METRICS}
         walkers.append(entry)
     settings = {"controller": args.controller, "seconds": args.seconds, "integrator": args.integrator,
                 "pushes": [{"time": time, "dv": dv} for time, dv in args.push], "slope_deg": args.slope,
@@ -161,7 +163,9 @@ def main(argv=None) -> int:
     for b, u0 in enumerate(args.u0):
         state = "FELL" if walk.fell[b] else "walked"
         print(f"u0 = {u0:g}: {state}, speed {walk.speed[b].item():.3f} m/s over the second half, "
-              f"distance {walk.distance[b].item():.2f} m in {args.seconds:g} s")
+              f"distance {walk.distance[b].item():.2f} m in {args.seconds:g} s"
+              + ("" if cpg is None else f" (CPG: {'FELL' if cpg.fell[b] else 'walked'}, "
+                                        f"{cpg.speed[b].item():.3f} m/s, {cpg.distance[b].item():.2f} m)"))
     print(f"results in {out}/: summary.json, {', '.join(pictures)}")
     return 0
 

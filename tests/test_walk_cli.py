@@ -59,9 +59,26 @@ def test_rnn_walk_of_several_u0_with_gif_and_no_overwrite(tmp_path, biped_checkp
     assert (tmp_path / "walk-2" / "summary.json").exists()
 
 
+def test_perturbations_reach_the_physics_and_the_summary(tmp_path):
+    out = tmp_path / "walk"
+    flags = ["--controller", "cpg", "--u0", "5", "--seconds", "0.3", "--no-progress", "--push", "0.1:1.5,0.2:-0.5",
+             "--slope", "3", "--payload", "10", "--ground-stiffness", "20000"]
+    assert walk.main(flags + ["--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["pushes"] == [{"time": 0.1, "dv": 1.5}, {"time": 0.2, "dv": -0.5}]
+    assert (summary["slope_deg"], summary["payload_kg"], summary["ground_stiffness"]) == (3.0, 10.0, 20000.0)
+    plain = tmp_path / "plain"
+    assert walk.main(["--controller", "cpg", "--u0", "5", "--seconds", "0.3", "--no-progress", "--out", str(plain)]) == 0
+    baseline = json.loads((plain / "summary.json").read_text())
+    assert baseline["pushes"] == [] and baseline["slope_deg"] == 0 and baseline["payload_kg"] == 0
+    assert abs(summary["distance"] - baseline["distance"]) > 0.05   # the walk itself changed
+
+
 BAD_FLAGS = [["--u0", "abc"], ["--u0", "nan"], ["--u0", "4,,5"], ["--u0", "inf"], ["--seconds", "0"],
              ["--seconds", "-1"], ["--controller", "pid"], ["--pd-law", "printed"], ["--integrator", "rk45"],
-             ["--checkpoint", "no/such/file.pt"]]
+             ["--checkpoint", "no/such/file.pt"], ["--push", "12:1"], ["--push", "-1:1"], ["--push", "3"],
+             ["--push", "3:x"], ["--push", "1:1", "--seconds", "1"], ["--slope", "45"], ["--slope", "-60"],
+             ["--payload", "-1"], ["--ground-stiffness", "0"], ["--ground-stiffness", "-5"]]
 
 
 @pytest.mark.parametrize("flags", BAD_FLAGS, ids=lambda flags: " ".join(flags))

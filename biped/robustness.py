@@ -1,0 +1,127 @@
+"""A robustness bench: the CPG and a trained network (through PD laws) under the same perturbations.
+
+    python -m biped.robustness                       # the bundled network, u0 = 4.5 and 5.5, 8 s
+    python -m biped.robustness --u0 4.5,5.5 --pd-law segment,contact --out docs
+
+Every scenario walks all u0 in one batch, once per controller, from the standing start: kicks
+(``body.push``, a whole-body horizontal velocity change at t = 3 s), slopes (``BodyParams.slope``),
+payloads on the hip (a larger M) and ground stiffnesses (kg). Prints a markdown table (survived or
+fell, distance) and writes robustness.json and robustness.png into --out.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from leakyrnn.checkpoint import CheckpointError, atomic_writer  # noqa: E402
+from leakyrnn.cli import OneLineParser, choice, listing, number  # noqa: E402
+
+from . import closed_loop  # noqa: E402
+from .body import BodyParams  # noqa: E402
+from .simulate import simulate_walkers  # noqa: E402
+
+BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
+PUSH_TIME = 3.0
+# (label, pushes [(time, dv)], body changes): the nominal walk, then one perturbation each.
+SCENARIOS = ([("nominal", [], {})]
+             + [(f"kick {dv:+g} m/s", [(PUSH_TIME, dv)], {}) for dv in (-2.5, -1.5, -1.0, 1.0, 2.5)]
+             + [(f"slope {deg:+g}°", [], {"slope": math.radians(deg)}) for deg in (-4.0, -2.0, 2.0, 4.0)]
+             + [(f"payload {kg:g} kg", [], {"M": BodyParams.M + kg}) for kg in (10.0, 20.0)]
+             + [(f"ground kg {kg:g} N/m", [], {"kg": kg}) for kg in (3000.0, 30000.0)])
+
+
+def run_scenarios(network, u0, pd_laws, seconds: float, scenarios=SCENARIOS) -> list:
+    """[{scenario, controller, u0, fell, distance, speed}] for every scenario, controller and u0."""
+    rows = []
+    for label, pushes, changes in scenarios:
+        body = dataclasses.replace(BodyParams(), **changes)
+        walks = {"CPG": simulate_walkers(u0, seconds, body=body, pushes=pushes)}
+        for law in pd_laws:
+            walks[f"network, {law}"] = closed_loop.drive_with_network(network, u0, seconds, pd_law=law, body=body,
+                                                                      pushes=pushes)
+        for controller, walk in walks.items():
+            for b, u in enumerate(u0):
+                rows.append({"scenario": label, "controller": controller, "u0": u, "fell": bool(walk.fell[b]),
+                             "distance": walk.distance[b].item(), "speed": walk.speed[b].item()})
+        print(f"  {label}: done", file=sys.stderr, flush=True)
+    return rows
+
+
+def markdown_table(rows: list) -> str:
+    """One line per scenario, one column per (controller, u0): 'fell' or the distance in m."""
+    columns = list(dict.fromkeys((row["controller"], row["u0"]) for row in rows))
+    cells = {(row["scenario"], row["controller"], row["u0"]): row for row in rows}
+    lines = ["| perturbation | " + " | ".join(f"{c}, u0 {u:g}" for c, u in columns) + " |",
+             "|---|" + "---|" * len(columns)]
+    for scenario in dict.fromkeys(row["scenario"] for row in rows):
+        entries = [cells[(scenario, c, u)] for c, u in columns]
+        lines.append(f"| {scenario} | " + " | ".join(
+            f"fell ({e['distance']:.1f} m)" if e["fell"] else f"{e['distance']:.1f} m" for e in entries) + " |")
+    return "\n".join(lines)
+
+
+def plot(rows: list, path: Path) -> None:
+    """Distance per scenario, one bar per controller, one panel per u0; a fall is a hatched bar."""
+    u0s = list(dict.fromkeys(row["u0"] for row in rows))
+    controllers = list(dict.fromkeys(row["controller"] for row in rows))
+    scenarios = list(dict.fromkeys(row["scenario"] for row in rows))
+    cells = {(row["scenario"], row["controller"], row["u0"]): row for row in rows}
+    width = 0.8 / len(controllers)
+    figure, axes = plt.subplots(len(u0s), 1, figsize=(13, 3.6 * len(u0s)), sharex=True, squeeze=False)
+    for ax, u in zip(axes[:, 0], u0s):
+        for k, controller in enumerate(controllers):
+            entries = [cells[(s, controller, u)] for s in scenarios]
+            x = [i + (k - (len(controllers) - 1) / 2) * width for i in range(len(scenarios))]
+            bars = ax.bar(x, [e["distance"] for e in entries], width, label=controller, color=f"C{k}")
+            for bar, entry in zip(bars, entries):
+                if entry["fell"]:
+                    bar.set_hatch("xx")
+                    bar.set_alpha(0.45)
+        ax.set_ylabel("distance (m)")
+        ax.set_title(f"u0 = {u:g} (hatched: fell)")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xticks(range(len(scenarios)))
+    axes[-1, 0].set_xticklabels(scenarios, rotation=35, ha="right")
+    figure.tight_layout()
+    with atomic_writer(path) as file:
+        figure.savefig(file, format="png", dpi=90)
+    plt.close(figure)
+
+
+def main(argv=None) -> int:
+    parser = OneLineParser(prog="python -m biped.robustness", description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK)
+    parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[4.5, 5.5], metavar="LIST")
+    parser.add_argument("--pd-law", type=listing(choice(closed_loop.PD_LAWS)), default=["segment"], metavar="LIST")
+    parser.add_argument("--seconds", type=number(float, low=PUSH_TIME), default=8.0,
+                        help=f"how long each walk lasts (> {PUSH_TIME:g} s, the kicks' time; default 8)")
+    parser.add_argument("--out", type=Path, default=Path("."))
+    args = parser.parse_args(argv)
+    try:
+        network = closed_loop.load_network(args.checkpoint)
+        args.out.mkdir(parents=True, exist_ok=True)
+    except (CheckpointError, OSError) as error:
+        print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
+        return 2
+    rows = run_scenarios(network, args.u0, args.pd_law, args.seconds)
+    with atomic_writer(args.out / "robustness.json") as file:
+        file.write(json.dumps({"checkpoint": str(args.checkpoint), "seconds": args.seconds, "rows": rows},
+                              indent=1).encode())
+    plot(rows, args.out / "robustness.png")
+    print(markdown_table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
