@@ -5,6 +5,8 @@
 - ``biped.integrators``: RK4 (default) and Euler over tuples of tensors.
 - ``biped.simulate``: ``simulate_walkers`` runs and records B walkers (numba fast path on CPU).
 - ``biped.data``: ``walking_data``, the filtered, decimated training and test angles (SPEC §5).
+- ``biped.closed_loop``: PD-driven walkers following reference angles, e.g. a trained network's (SPEC §6).
+- ``biped.robustness``: the CPG against a network under kicks, slopes, payloads and ground stiffnesses.
 """
 from .body import BodyParams, BodyState, body_derivative, initial_state, step
 from .cpg import CPGParams, WalkerState, walker_step

@@ -176,8 +176,12 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
     reference = reference.to(torch.float64)
     start = bd.initial_state(body, batch, device=reference.device)
     if backend == "numba":
-        outputs = _run_numba(start, reference, steps_per_sample, G, kp, kd, body, dt, integrator, n_steps,
-                             record_every, fall_height, pushes, progress)
+        from . import _fast  # only reached when resolve_backend found numba
+        constants, inverse_mass = _fast.pack_body(body)
+        controller_args = (reference.permute(1, 0, 2).contiguous().numpy(), steps_per_sample,
+                           (float(kp), float(kd)), G.numpy().copy(), constants, inverse_mass)
+        outputs = sim.run_numba(_fast.run_tracking, start, controller_args, dt, integrator, n_steps, record_every,
+                                fall_height, pushes, progress)
     else:
         G = G.to(reference.device)
 
@@ -206,26 +210,3 @@ def drive_with_network(network, u0: Union[Sequence[float], torch.Tensor], second
     u0 = sim.check_u0(u0)
     reference = network_reference(network, u0, seconds)
     return track_reference(reference, 1.0 / network.dt, seconds, u0=u0, **options)
-
-
-def _run_numba(start, reference, steps_per_sample, G, kp, kd, body, dt, integrator, n_steps, record_every,
-               fall_height, pushes, progress):
-    """Drive ``_fast.run_tracking`` chunk by chunk; returns what ``simulate.run_torch`` returns."""
-    from . import _fast  # only reached when resolve_backend found numba
-    states = torch.cat([start.q, start.qd], dim=1).numpy().copy()
-    anchors = start.anchors.numpy().copy()
-    references = reference.permute(1, 0, 2).contiguous().numpy()
-    books = sim.numba_books(states, n_steps, record_every)
-    constants, inverse_mass = _fast.pack_body(body)
-    matrices = G.numpy().copy()
-    push_steps, push_dv = sim.push_arrays(pushes)
-
-    def run_chunk(first, chunk):
-        _fast.run_tracking(states, anchors, references, steps_per_sample, (float(kp), float(kd)), matrices,
-                           constants, inverse_mass, dt, integrator == "rk4", first, chunk, record_every,
-                           n_steps // 2, fall_height, push_steps, push_dv, *books)
-
-    sim.run_in_chunks(n_steps, progress, run_chunk)
-    s = torch.from_numpy(states)
-    final = bd.BodyState(s[:, :bd.N_COORDS], s[:, bd.N_COORDS:], torch.from_numpy(anchors))
-    return sim.numba_outputs(final, books)

@@ -7,8 +7,7 @@ finite is frozen where it was and flagged; the rest of the batch carries on.
 
 Two backends compute the same trajectory: "numba" (``_fast``, the default on CPU) and "torch"
 (``cpg.walker_step``, the reference; used for CUDA tensors or when numba is missing).
-The loop pieces (``run_torch``, ``numba_books``, ``run_in_chunks``, ``walk_result``) serve any
-controller; ``closed_loop`` drives PD-controlled walkers through them.
+The loop pieces (``run_torch``, ``run_numba``, ``walk_result``) serve any controller; ``closed_loop`` drives PD-controlled walkers through them.
 """
 import math
 from dataclasses import dataclass
@@ -137,8 +136,9 @@ def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 
     start = cp.initial_state(body, u0.numel(), dtype=dtype, device=u0.device)
     tonic = u0.to(dtype)
     if backend == "numba":
-        outputs = _run_numba(start, tonic, body, cpg, dt, integrator, n_steps, record_every, fall_height, pushes,
-                             progress)
+        controller_args = (tonic.double().cpu().numpy().copy(), _fast.pack(body, cpg))
+        outputs = run_numba(_fast.run_walkers, start, controller_args, dt, integrator, n_steps, record_every,
+                            fall_height, pushes, progress)
     else:
         def advance(n, state):
             return cp.walker_step(body, cpg, state, tonic, dt, integrator)
@@ -160,25 +160,30 @@ def walk_result(result_type, u0, start, outputs, n_steps, record_every, dt, reco
         final_state=final_state, record_hz=float(record_hz), dt=dt, integrator=integrator, **extra)
 
 
-def _run_numba(start, u0, body, cpg, dt, integrator, n_steps, record_every, fall_height, pushes, progress):
-    """Drive ``_fast.run_walkers`` chunk by chunk; returns what ``run_torch`` returns."""
-    states = torch.cat([start.body.q, start.body.qd, start.u, start.v], dim=1).double().numpy().copy()
-    anchors = start.body.anchors.double().numpy().copy()
+def run_numba(kernel, start, controller_args: tuple, dt, integrator, n_steps, record_every, fall_height, pushes,
+              progress):
+    """Drive a ``_fast`` loop (``run_walkers`` or ``run_tracking``) chunk by chunk from ``start``, a
+    ``cpg.WalkerState`` or a ``body.BodyState``; returns what ``run_torch`` returns.
+
+    The walkers travel as flat float64 rows of their state's tensors side by side ([q, q̇] or
+    [q, q̇, u, v]); ``kernel(states, anchors, *controller_args, dt, use_rk4, first_step, n_steps,
+    record_every, half_step, fall_height, push_steps, push_dv, *books)`` updates them in place.
+    """
+    parts = [start.q, start.qd] if isinstance(start, bd.BodyState) else [start.body.q, start.body.qd, start.u, start.v]
+    widths = [part.shape[1] for part in parts]
+    states = torch.cat(parts, dim=1).double().cpu().numpy().copy()
+    anchors = body_of(start).anchors.double().cpu().numpy().copy()
     books = numba_books(states, n_steps, record_every)
-    params = _fast.pack(body, cpg)
-    u0_array = u0.double().numpy().copy()
     push_steps, push_dv = push_arrays(pushes)
 
     def run_chunk(first, chunk):
-        _fast.run_walkers(states, anchors, u0_array, params, dt, integrator == "rk4", first, chunk, record_every,
-                          n_steps // 2, fall_height, push_steps, push_dv, *books)
+        kernel(states, anchors, *controller_args, dt, integrator == "rk4", first, chunk, record_every, n_steps // 2,
+               fall_height, push_steps, push_dv, *books)
 
     run_in_chunks(n_steps, progress, run_chunk)
-    s = torch.from_numpy(states)
-    n = bd.N_COORDS
-    final = cp.WalkerState(bd.BodyState(s[:, :n], s[:, n:2 * n], torch.from_numpy(anchors)),
-                           s[:, 2 * n:2 * n + cp.N_NEURONS], s[:, 2 * n + cp.N_NEURONS:])
-    return numba_outputs(final, books)
+    q, qd, *neurons = torch.from_numpy(states).split(widths, dim=1)
+    final = bd.BodyState(q, qd, torch.from_numpy(anchors))
+    return numba_outputs(final if not neurons else cp.WalkerState(final, *neurons), books)
 
 
 def numba_books(states: np.ndarray, n_steps: int, record_every: int) -> tuple:
