@@ -258,26 +258,35 @@ def _walker_derivative(s, anchors, u0, params, ds, work):
 
 
 @njit(cache=True)
+def _axpy(out, s, h, k):
+    """out = s + h k, element by element (integrators._axpy)."""
+    for i in range(s.shape[0]):
+        out[i] = s[i] + h * k[i]
+
+
+@njit(cache=True)
+def _rk4_sum(out, s, dt, k1, k2, k3, k4):
+    """out = s + dt/6 (k1 + 2 k2 + 2 k3 + k4) (integrators.rk4_step)."""
+    for i in range(s.shape[0]):
+        out[i] = s[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+
+
+@njit(cache=True)
 def _walker_step(s, anchors, u0, params, dt, use_rk4, out, stages, work):
     """One integrator step of one walker into ``out`` (integrators.rk4_step / euler_step);
     ``stages`` is scratch (5, N_STATE)."""
     k1, k2, k3, k4, trial = stages[0], stages[1], stages[2], stages[3], stages[4]
     _walker_derivative(s, anchors, u0, params, k1, work)
     if not use_rk4:
-        for i in range(N_STATE):
-            out[i] = s[i] + dt * k1[i]
+        _axpy(out, s, dt, k1)
         return
-    for i in range(N_STATE):
-        trial[i] = s[i] + dt / 2 * k1[i]
+    _axpy(trial, s, dt / 2, k1)
     _walker_derivative(trial, anchors, u0, params, k2, work)
-    for i in range(N_STATE):
-        trial[i] = s[i] + dt / 2 * k2[i]
+    _axpy(trial, s, dt / 2, k2)
     _walker_derivative(trial, anchors, u0, params, k3, work)
-    for i in range(N_STATE):
-        trial[i] = s[i] + dt * k3[i]
+    _axpy(trial, s, dt, k3)
     _walker_derivative(trial, anchors, u0, params, k4, work)
-    for i in range(N_STATE):
-        out[i] = s[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+    _rk4_sum(out, s, dt, k1, k2, k3, k4)
 
 
 @njit(cache=True)
@@ -328,6 +337,21 @@ def _push(s, n, push_steps, push_dv):
 
 
 @njit(cache=True)
+def _before_step(body, s, anchor, trig, n, b, record_every, half_step, push_steps, push_dv, active, half_x,
+                 rec_hip, rec_angles, rec_contact):
+    """What both loops do before walker b's step n: record it (every ``record_every`` steps), keep its
+    hip x at ``half_step``, apply the pushes due; True if it is still active and is to be stepped."""
+    if n % record_every == 0:
+        _record(body, s, anchor, trig, n // record_every, b, rec_hip, rec_angles, rec_contact)
+    if n == half_step:
+        half_x[b] = s[HIP_X]
+    if not active[b]:
+        return False
+    _push(s, n, push_steps, push_dv)
+    return True
+
+
+@njit(cache=True)
 def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, record_every, half_step,
                 fall_height, push_steps, push_dv, active, min_hip, max_drift, half_x, rec_hip, rec_angles,
                 rec_contact):
@@ -349,13 +373,9 @@ def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, r
     for b in range(states.shape[0]):
         s, anchor = states[b], anchors[b]
         for n in range(first_step, first_step + n_steps):
-            if n % record_every == 0:
-                _record(body, s, anchor, trig, n // record_every, b, rec_hip, rec_angles, rec_contact)
-            if n == half_step:
-                half_x[b] = s[HIP_X]
-            if not active[b]:
+            if not _before_step(body, s, anchor, trig, n, b, record_every, half_step, push_steps, push_dv, active,
+                                half_x, rec_hip, rec_angles, rec_contact):
                 continue
-            _push(s, n, push_steps, push_dv)
             _walker_step(s, anchor, u0[b], params, dt, use_rk4, new, stages, work)
             _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift)
 
@@ -410,20 +430,15 @@ def _tracking_step(s, anchors, reference, n, steps_per_sample, gains, torque_mat
     args = (steps_per_sample, gains, torque_matrices, body, inverse_mass, dt)
     _tracking_derivative(s, anchors, reference, 2 * n, *args, k1, work)
     if not use_rk4:
-        for i in range(N_BODY_STATE):
-            out[i] = s[i] + dt * k1[i]
+        _axpy(out, s, dt, k1)
         return
-    for i in range(N_BODY_STATE):
-        trial[i] = s[i] + dt / 2 * k1[i]
+    _axpy(trial, s, dt / 2, k1)
     _tracking_derivative(trial, anchors, reference, 2 * n + 1, *args, k2, work)
-    for i in range(N_BODY_STATE):
-        trial[i] = s[i] + dt / 2 * k2[i]
+    _axpy(trial, s, dt / 2, k2)
     _tracking_derivative(trial, anchors, reference, 2 * n + 1, *args, k3, work)
-    for i in range(N_BODY_STATE):
-        trial[i] = s[i] + dt * k3[i]
+    _axpy(trial, s, dt, k3)
     _tracking_derivative(trial, anchors, reference, 2 * n + 2, *args, k4, work)
-    for i in range(N_BODY_STATE):
-        out[i] = s[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+    _rk4_sum(out, s, dt, k1, k2, k3, k4)
 
 
 @njit(cache=True)
@@ -441,13 +456,9 @@ def run_tracking(states, anchors, references, steps_per_sample, gains, torque_ma
     for b in range(states.shape[0]):
         s, anchor, reference = states[b], anchors[b], references[b]
         for n in range(first_step, first_step + n_steps):
-            if n % record_every == 0:
-                _record(body, s, anchor, trig, n // record_every, b, rec_hip, rec_angles, rec_contact)
-            if n == half_step:
-                half_x[b] = s[HIP_X]
-            if not active[b]:
+            if not _before_step(body, s, anchor, trig, n, b, record_every, half_step, push_steps, push_dv, active,
+                                half_x, rec_hip, rec_angles, rec_contact):
                 continue
-            _push(s, n, push_steps, push_dv)
             _tracking_step(s, anchor, reference, n, steps_per_sample, gains, torque_matrices, body, inverse_mass,
                            dt, use_rk4, new, stages, work)
             _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift)
