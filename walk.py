@@ -87,7 +87,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     for time, _ in args.push:
         if not time < args.seconds:
-            parser.error(f"argument --push: time {time:g} s lies outside the walk (0 <= T < --seconds = {args.seconds:g})")
+            parser.error(f"argument --push: time {time:g} s lies outside the walk "
+                         f"(0 <= T < --seconds = {args.seconds:g})")
     return args
 
 

@@ -81,7 +81,8 @@ RIGHT = Leg(2, 3, 4, 8, 9, 10, 0, 0, 2, 4)
 LEFT = Leg(5, 6, 7, 11, 12, 13, 4, 1, 3, 5)
 LEGS = (RIGHT, LEFT)
 ANGLES = (RIGHT.thigh_angle, LEFT.thigh_angle, RIGHT.shank_angle, LEFT.shank_angle)  # θ1..θ4
-X_COORDS = (HIP_X,) + tuple(column for leg in LEGS for column in (leg.thigh_x, leg.shank_x))  # x1, x3, x9, x6, x12 (0-based 0, 2, 8, 5, 11)
+# The translational x coordinates x1, x3, x9, x6, x12 (0-based 0, 2, 8, 5, 11).
+X_COORDS = (HIP_X,) + tuple(column for leg in LEGS for column in (leg.thigh_x, leg.shank_x))
 N_COORDS, N_CONSTRAINTS, N_TORQUES = 14, 8, 6
 
 

@@ -7,7 +7,8 @@ finite is frozen where it was and flagged; the rest of the batch carries on.
 
 Two backends compute the same trajectory: "numba" (``_fast``, the default on CPU) and "torch"
 (``cpg.walker_step``, the reference; used for CUDA tensors or when numba is missing).
-The loop pieces (``run_torch``, ``run_numba``, ``walk_result``) serve any controller; ``closed_loop`` drives PD-controlled walkers through them.
+The loop pieces (``run_torch``, ``run_numba``, ``walk_result``) serve any controller; ``closed_loop``
+drives PD-controlled walkers through them.
 """
 import math
 from dataclasses import dataclass

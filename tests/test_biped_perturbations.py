@@ -45,7 +45,8 @@ def test_a_push_in_the_loop_is_the_only_horizontal_impulse_in_free_flight():
         return bd.step(P, state, torques, 1e-4)
 
     final = sim.run_torch(start, advance, P, 20, 10, 0.6, None, pushes=[(10, 1.3)])[0]
-    assert torch.allclose(horizontal_momentum(P, final.qd), torch.full((2,), TOTAL_MASS * 1.3, dtype=torch.float64), atol=1e-9)
+    expected = torch.full((2,), TOTAL_MASS * 1.3, dtype=torch.float64)
+    assert torch.allclose(horizontal_momentum(P, final.qd), expected, rtol=0, atol=1e-9)
 
 
 def test_on_a_slope_gravity_pulls_the_body_down_it():
@@ -114,8 +115,7 @@ def test_a_payload_raises_the_weight_on_the_ground():
 
 def test_contact_law_gives_no_ankle_torque_in_the_air():
     g = torch.Generator().manual_seed(0)
-    q, qd = torch.randn(4, 14, generator=g, dtype=torch.float64), torch.randn(4, 14, generator=g, dtype=torch.float64)
-    theta, rate = torch.randn(4, 4, generator=g, dtype=torch.float64), torch.randn(4, 4, generator=g, dtype=torch.float64)
+    q, qd, theta, rate = (torch.randn(4, n, generator=g, dtype=torch.float64) for n in (14, 14, 4, 4))
     contact = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], dtype=torch.float64)
     contact_law = pd_torques(q, qd, theta, rate, torque_matrices("contact"), contact)
     segment_law = pd_torques(q, qd, theta, rate, torque_matrices("segment"), contact)

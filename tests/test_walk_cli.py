@@ -68,7 +68,7 @@ def test_perturbations_reach_the_physics_and_the_summary(tmp_path):
     assert summary["pushes"] == [{"time": 0.1, "dv": 1.5}, {"time": 0.2, "dv": -0.5}]
     assert (summary["slope_deg"], summary["payload_kg"], summary["ground_stiffness"]) == (3.0, 10.0, 20000.0)
     plain = tmp_path / "plain"
-    assert walk.main(["--controller", "cpg", "--u0", "5", "--seconds", "0.3", "--no-progress", "--out", str(plain)]) == 0
+    assert walk.main(flags[:7] + ["--out", str(plain)]) == 0
     baseline = json.loads((plain / "summary.json").read_text())
     assert baseline["pushes"] == [] and baseline["slope_deg"] == 0 and baseline["payload_kg"] == 0
     assert abs(summary["distance"] - baseline["distance"]) > 0.05   # the walk itself changed
