@@ -160,3 +160,17 @@ def test_bad_perturbations_are_refused():
         track_reference(torch.zeros(3, 1, 4), 100, 0.01, pushes=[(-0.001, 1.0)])
     with pytest.raises(ValueError, match="finite"):
         simulate_walkers([5.0], 0.01, pushes=[(0.0, math.inf)])
+
+
+def test_robustness_bench_tabulates_and_plots(tmp_path):
+    from biped import robustness
+    from leakyrnn.network import LeakyRNN
+    network = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64)
+    scenarios = [("kick", [(0.01, 1.0)], {}), ("slope", [], {"slope": math.radians(3)})]
+    rows = robustness.run_scenarios(network, [5.0], ["segment"], 0.05, scenarios)
+    assert [(row["scenario"], row["controller"]) for row in rows] == [
+        ("kick", "CPG"), ("kick", "network, segment"), ("slope", "CPG"), ("slope", "network, segment")]
+    table = robustness.markdown_table(rows).splitlines()
+    assert len(table) == 4 and table[2].startswith("| kick |") and table[0].count("|") == 4
+    robustness.plot(rows, tmp_path / "robustness.png")
+    assert (tmp_path / "robustness.png").stat().st_size > 0
