@@ -9,31 +9,56 @@ Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
 into its directory (by default a name under runs/ built from the flags).  A
 grid also writes comparison.png (the runs' curves overlaid) and table.md.
 Flags marked LIST take comma-separated values; a LIST flag with several values
-makes a grid.  --resume continues the run (or grid) in --logdir.
+makes a grid.  --resume continues the run (or grid) in --logdir; a run killed
+before its first checkpoint starts over.  One process at a time writes a run's
+folder.  Bad input gets one line on stderr and exit status 2; Ctrl-C one line
+with the command that resumes, and exit status 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
-from dataclasses import fields, replace
+from dataclasses import fields
 from pathlib import Path
 
 import torch
 
 from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
-from leakyrnn.checkpoint import CheckpointError
+from leakyrnn.checkpoint import FolderInUse, FolderLock
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
-from leakyrnn.distributed import Sweep
-from leakyrnn.grid import expand_grid, label_of, run_result, write_report
+from leakyrnn.distributed import Sweep, environment_int
+from leakyrnn.grid import expand_grid, format_value, label_of, run_result, shortened, write_report
 from biped.task import biped_task
 from leakyrnn.tasks import figure8_task
-from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, fit_population, parse_dropout
+from leakyrnn.tasks.figure8 import PERIOD, PERIODS
+from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, TrainConfig, TrainingInterrupted, fit,
+                               fit_population, parse_dropout)
+
+TASKS = tuple(TASK_DEFAULTS)
+BYTES = 8  # a float64
 
 
-BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data
+def check_size(config: TrainConfig, runs: int) -> None:
+    """Refuse a run that leaves no time step or cannot fit in this machine's memory (estimated:
+    K weight matrices with their gradients and optimizer state, 16 patterns' trajectories)."""
+    if config.task == "figure8" and not PERIODS * PERIOD / config.dt >= 0.5:
+        raise ValueError(f"--dt {config.dt:g} leaves no time step in a figure-8 pattern "
+                         f"({PERIODS * PERIOD:g} time units): dt must be at most {2 * PERIODS * PERIOD:g}")
+    neurons = config.hidden + (5 if config.task == "figure8" else 6)
+    steps = PERIODS * PERIOD / config.dt if config.task == "figure8" else config.seconds / BIPED_DT
+    needed = BYTES * (4 * runs * neurons ** 2 + 3 * 16 * runs * neurons * steps)
+    if config.task == "biped":  # the CPG's walk is recorded at 10 kHz: 16 walkers' state
+        needed += BYTES * 16 * 32 * config.seconds * 1e4
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if needed > memory:
+        raise ValueError(f"--hidden {config.hidden} with {steps:.3g} time steps a pattern "
+                         f"(--dt {config.dt:g}{f', --seconds {config.seconds:g}' if config.task == 'biped' else ''}) "
+                         f"needs about {needed / 2 ** 30:.3g} GiB, more than this machine's "
+                         f"{memory / 2 ** 30:.3g} GiB")
 
 
 def build_task(config: TrainConfig):
@@ -43,16 +68,6 @@ def build_task(config: TrainConfig):
     if abs(BIPED_DT - config.dt) > 1e-12:
         raise ValueError(f"the biped's data is sampled at dt = {BIPED_DT:g} s; --dt {config.dt:g} does not match")
     return biped_task(config.seconds, sample_hz=1 / BIPED_DT)
-
-
-TASKS = ("figure8", "biped")
-# The thesis's settings for each task: the figure 8 of chapter 3, the biped of chapter 4.
-# The figure 8's τ floor is dt (= 1): with the library's 0.05 (the biped's floor, where
-# dt/τ_min = 0.2) a neuron can reach dt/τ = 20 and the Euler step (2.14) blows up; at
-# c = 1 that stalled 3 of 4 seeds at E ≈ 5.7, while with τ_min = dt all 4 learn.
-TASK_DEFAULTS = {"figure8": {"tau_min": 1.0},
-                 "biped": {"dt": BIPED_DT, "hidden": 10, "activation": "relu", "lr": 0.01,
-                           "grad_threshold": 10.0, "plot_every": 5000}}
 
 
 def dropout(text: str):
@@ -91,39 +106,44 @@ HELP = {
 }
 
 
+def default_text(name: str) -> str:
+    """The default of setting ``name`` for each task, for --help (TrainConfig.for_task holds them)."""
+    values = {task: getattr(TrainConfig.for_task(task), name) for task in TASKS}
+    figure8, biped = values["figure8"], values["biped"]
+    return f"default {figure8}" + ("" if biped == figure8 else f"; biped {biped}")
+
+
 def parse_args(argv=None) -> argparse.Namespace:
-    defaults = TrainConfig()
     parser = OneLineParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=TASKS, default=defaults.task)
-    parser.add_argument("--epochs", type=positive_int, default=defaults.epochs)
+    parser.add_argument("--task", choices=TASKS, default="figure8")
+
+    def setting(name: str, parse, help_text: str = "", **options):
+        """A flag for TrainConfig's ``name``; unset (None) means the task's default."""
+        parser.add_argument("--" + name.replace("_", "-"), dest=name, type=parse, default=None,
+                            help=f"{help_text} ({default_text(name)})".lstrip(), **options)
+
+    setting("epochs", positive_int)
     for name, parse in GRID_FLAGS.items():
-        default = TASK_DEFAULTS[defaults.task].get(name, getattr(defaults, name))
-        parser.add_argument("--" + name.replace("_", "-"), dest=name, type=listing(parse), default=None,
-                            metavar="LIST", help=f"{HELP.get(name, '')} (default {default})")
-    parser.add_argument("--dt", type=positive_float, default=None,
-                        help="Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
-    parser.add_argument("--seconds", type=positive_float, default=defaults.seconds,
-                        help="biped: seconds of walking in each training pattern (100 samples a second)")
-    parser.add_argument("--tau-init", type=positive_float, default=defaults.tau_init)
-    parser.add_argument("--init-range", type=positive_float, default=defaults.init_range,
-                        help="initial W uniform in ±this")
-    parser.add_argument("--segment-length", type=positive_int, default=None,
-                        help="keep the trajectory only every this many steps and recompute it in the "
-                             "backward: the same gradients in less memory (default: keep every step)")
-    parser.add_argument("--divergence-factor", type=number(float, 1), default=defaults.divergence_factor,
-                        help="a run whose error exceeds this times its first error has diverged")
-    parser.add_argument("--dtype", choices=["float64", "float32"], default=defaults.dtype)
-    parser.add_argument("--device", default=defaults.device)
-    parser.add_argument("--eval-every", type=positive_int, default=defaults.eval_every)
-    parser.add_argument("--plot-every", type=positive_int, default=None,
-                        help=f"default {defaults.plot_every} (biped: 5000)")
-    parser.add_argument("--checkpoint-every", type=positive_int, default=defaults.checkpoint_every)
+        setting(name, listing(parse), HELP.get(name, ""), metavar="LIST")
+    setting("dt", positive_float, "Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
+    setting("seconds", positive_float, "biped: seconds of walking in each training pattern (100 samples a second)")
+    setting("tau_init", positive_float)
+    setting("init_range", positive_float, "initial W uniform in ±this")
+    setting("segment_length", positive_int, "keep the trajectory only every this many steps and recompute it "
+            "in the backward: the same gradients in less memory (None: keep every step)")
+    setting("divergence_factor", number(float, 1), "a run whose error exceeds this times its first error has "
+            "diverged")
+    setting("dtype", choice(("float64", "float32")))
+    setting("device", str)
+    setting("eval_every", positive_int)
+    setting("plot_every", number(int, 0, True), "figures of outputs against targets every this many epochs; 0: none")
+    setting("checkpoint_every", positive_int)
     parser.add_argument("--logdir", type=Path, default=None,
                         help="default: runs/<task>/<name built from the flags>")
     parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
     parser.add_argument("--population", type=positive_int, default=32,
                         help="a grid trains up to this many runs of the same shape as one batch (1: one by one)")
-    parser.add_argument("--threads", type=positive_int, default=default_threads(),
+    parser.add_argument("--threads", type=positive_int, default=None,
                         help="threads a population's kernels split its networks over; the results do not "
                              "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
                              "shared among torchrun's ranks on the machine)")
@@ -131,41 +151,69 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.resume and args.logdir is None:
         parser.error("--resume needs --logdir, the directory of the run to continue")
-    if args.device != "cpu" and not args.device.startswith("cuda"):
+    if args.device is not None and args.device != "cpu" and not args.device.startswith("cuda"):
         parser.error(f"--device must be 'cpu' or a CUDA device such as 'cuda:0', got {args.device!r}")
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
+    if args.device is not None and args.device.startswith("cuda") and not torch.cuda.is_available():
         parser.error(f"--device {args.device}: this machine has no CUDA device")
+    if args.logdir is not None:
+        try:
+            check_folder(args.logdir)
+        except ValueError as error:
+            parser.error(str(error))
+    if args.threads is None:
+        try:
+            args.threads = default_threads()
+        except ValueError as error:
+            parser.error(str(error))
     return args
+
+
+def check_folder(path: Path) -> None:
+    """Refuse a --logdir that cannot be a folder: a file, a name too long for the file system."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing.exists() and not existing.is_dir():
+        raise ValueError(f"--logdir {path}: {existing} is a file, not a folder")
+    limit = os.pathconf(existing, "PC_NAME_MAX") if existing.exists() else 255
+    for part in path.parts:
+        if len(os.fsencode(part)) > limit - 3:  # room for fresh_directory's "-2"
+            raise ValueError(f"--logdir: the name {part[:16]}… is {len(os.fsencode(part))} bytes long; "
+                             f"this file system allows {limit} per name")
 
 
 def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]:
     """The configuration shared by every run, and the settings the grid varies."""
-    task_defaults = TASK_DEFAULTS[args.task]
     given = {name: getattr(args, name) for name in GRID_FLAGS if getattr(args, name) is not None}
+    for name, values in given.items():
+        repeated = sorted({format_value(value) for value in values if values.count(value) > 1})
+        if repeated:
+            raise ValueError(f"--{name.replace('_', '-')} lists {', '.join(repeated)} more than once; "
+                             f"each value makes one run, give each once")
     single = {name: values[0] for name, values in given.items() if len(values) == 1}
     varied = {name: values for name, values in given.items() if len(values) > 1}
     shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
-              if hasattr(args, f.name) and f.name not in GRID_FLAGS}
-    for name in ("dt", "plot_every"):
-        if shared[name] is None:
-            shared[name] = task_defaults.get(name, getattr(TrainConfig, name))
-    config = TrainConfig(**{**task_defaults, **shared, **single})
-    return config, varied
+              if getattr(args, f.name, None) is not None and f.name not in GRID_FLAGS and f.name != "task"}
+    return TrainConfig.for_task(args.task, **shared, **single), varied
 
 
 def run_name(config: TrainConfig) -> str:
-    """A directory name from the settings that differ from the defaults."""
-    defaults = replace(TrainConfig(), **TASK_DEFAULTS[config.task])
-    parts = [f"{config.optimizer}_lr{config.lr:g}", config.activation, f"h{config.hidden}"]
+    """A directory name from the settings that differ from the defaults (hashed past 120 bytes)."""
+    defaults = TrainConfig.for_task(config.task)
+    parts = [f"{config.optimizer}_lr{format_value(config.lr)}", config.activation, f"h{config.hidden}"]
     for field in fields(TrainConfig):
         if field.name in ("task", "epochs", "lr", "optimizer", "activation", "hidden", "seed", "device",
                           "eval_every", "plot_every", "checkpoint_every"):
             continue
         value = getattr(config, field.name)
         if value != getattr(defaults, field.name):
-            shown = f"{value:g}" if isinstance(value, float) else str(value).replace(":", "")
-            parts.append(field.name.replace("_", "-") + shown)
-    return "_".join(parts + [f"seed{config.seed}"])
+            parts.append(field.name.replace("_", "-") + format_value(value).replace(":", ""))
+    return shortened("_".join(parts + [f"seed{config.seed}"]))
+
+
+def grid_name(varied: dict[str, list]) -> str:
+    return shortened("grid_" + "_".join(f"{name.replace('_', '-')}{','.join(map(format_value, values))}"
+                                        for name, values in varied.items()))
 
 
 def populations(runs: list, size: int) -> list[list]:
@@ -176,12 +224,30 @@ def populations(runs: list, size: int) -> list[list]:
     return [group[i:i + size] for group in groups.values() for i in range(0, len(group), size)]
 
 
+def continues(logdir: Path, in_grid: bool) -> bool:
+    """For --resume: whether the run in ``logdir`` continues from its checkpoint.  A run killed
+    before its first checkpoint starts over (said on stderr); a grid's run not begun yet begins."""
+    if (logdir / "checkpoint.pt").exists():
+        return True
+    if logdir.is_dir() and any(path.name != FolderLock.name for path in logdir.iterdir()):
+        FolderLock(logdir).release()  # refuse now, before saying anything, if another process writes it
+        print(f"train.py: {logdir} has no checkpoint.pt (stopped before its first one); "
+              f"starting that run over from epoch 0", file=sys.stderr)
+        return False
+    if in_grid:
+        return False
+    raise ValueError(f"--resume: {logdir} holds no run to continue (no checkpoint.pt)")
+
+
 def report(summary: dict, logdir: Path) -> None:
+    def shown(value):
+        return "—" if value is None else f"{value:.4f}"
+
     state = "diverged (*)" if summary["diverged"] else "done"
     print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
           f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch; training error "
-          f"{summary['final_train_error']:.4f} (best {summary['best_train_error']:.4f}), test error "
-          f"{summary['final_test_error']:.4f} (best {summary['best_test_error']:.4f})")
+          f"{shown(summary['final_train_error'])} (best {shown(summary['best_train_error'])}), test error "
+          f"{shown(summary['final_test_error'])} (best {shown(summary['best_test_error'])})")
 
 
 def default_threads() -> int:
@@ -189,36 +255,57 @@ def default_threads() -> int:
     if os.environ.get("LEAKYRNN_THREADS", "").strip():
         return kernels.get_num_threads()
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return max(1, cores // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    return max(1, cores // environment_int("LOCAL_WORLD_SIZE", 1, 1))
+
+
+def resume_command(argv: list[str], folder: Path) -> str:
+    """The command line that continues this one's run or grid in ``folder``."""
+    kept, skip = [], False
+    for token in argv:
+        if skip:
+            skip = False
+        elif token == "--logdir":
+            skip = True
+        elif token != "--resume" and not token.startswith("--logdir="):
+            kept.append(token)
+    return shlex.join(["python", "train.py", *kept, "--logdir", str(folder), "--resume"])
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
     kernels.set_num_threads(args.threads)
+    folder = None  # the run's or grid's directory, once chosen
     try:
         config, varied = base_config(args)
         runs = expand_grid(config, varied)
+        check_size(config, min(len(runs), args.population))
         task = build_task(config)
         if not varied:
-            logdir = args.logdir if args.resume else fresh_directory(
+            folder = args.logdir if args.resume else fresh_directory(
                 args.logdir or Path("runs") / config.task / run_name(config))
-            summary = fit(config, task, logdir, progress=not args.no_progress, resume=args.resume)
-            report(summary, logdir)
-            print(f"results in {logdir}/ (summary.json, checkpoint.pt); "
-                  f"curves: tensorboard --logdir {logdir.parent}")
+            summary = fit(config, task, folder, progress=not args.no_progress,
+                          resume=args.resume and continues(folder, in_grid=False))
+            report(summary, folder)
+            print(f"results in {folder}/ (summary.json, checkpoint.pt); "
+                  f"curves: tensorboard --logdir {folder.parent}")
             return 0
-        grid_name = "grid_" + "_".join(f"{name.replace('_', '-')}{','.join(map(str, values))}"
-                                       for name, values in varied.items())
+        names = [run_name(run_config) for _, run_config in runs]
+        if len(set(names)) < len(names):
+            twice = sorted({name for name in names if names.count(name) > 1})
+            raise ValueError(f"two runs of the grid would share the folder {twice[0]}")
+        if args.resume and not args.logdir.is_dir():
+            raise ValueError(f"--resume: {args.logdir} holds no grid to continue")
         sweep = Sweep(config.device)  # under torchrun, each rank trains its share of the grid
-        grid_dir = args.logdir if args.resume or sweep.world_size > 1 else fresh_directory(
-            args.logdir or Path("runs") / config.task / grid_name)
         if sweep.world_size > 1 and args.logdir is None:
             raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
+        folder = args.logdir if args.resume or sweep.world_size > 1 else fresh_directory(
+            args.logdir or Path("runs") / config.task / grid_name(varied))
         mine = []
         for population in populations(sweep.share(runs), args.population):
             configs = [run_config for _, run_config in population]
-            logdirs = [grid_dir / run_name(run_config) for run_config in configs]
-            resume = args.resume and all((logdir / "checkpoint.pt").exists() for logdir in logdirs)
+            logdirs = [folder / run_name(run_config) for run_config in configs]
+            resume = [args.resume and continues(logdir, in_grid=True) for logdir in logdirs]
             summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
             for (settings, _), summary, logdir in zip(population, summaries, logdirs):
                 report(summary, logdir)
@@ -226,13 +313,28 @@ def main(argv=None) -> int:
         results = sweep.gather(mine)
         sweep.close()
         if sweep.is_leader:
-            picture, table = write_report(results, grid_dir, f"{config.task}: {', '.join(varied)}")
+            picture, table = write_report(results, folder, f"{config.task}: {', '.join(varied)}")
             print(table.read_text())
-            print(f"grid in {grid_dir}/: {picture.name}, {table.name}; "
-                  f"curves: tensorboard --logdir {grid_dir}")
+            print(f"grid in {folder}/: {picture.name}, {table.name}; "
+                  f"curves: tensorboard --logdir {folder}")
         return 0
-    except (ValueError, TypeError) as error:  # CheckpointError is a ValueError
+    except TrainingInterrupted as stop:
+        print(f"train.py: interrupted at epoch {stop.epoch}; resume with: {resume_command(argv, folder)} "
+              f"(continues from epoch {stop.checkpoint_epoch})", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
+        return 130
+    except (ValueError, TypeError, FolderInUse) as error:  # CheckpointError is a ValueError
         print(f"train.py: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"train.py: error: cannot write {error.filename or folder}: {error.strerror or error}",
+              file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("train.py: error: out of memory; use a smaller --hidden, --population or a larger --dt",
+              file=sys.stderr)
         return 2
 
 

@@ -10,13 +10,13 @@ PD controllers at 10 kHz (``biped.closed_loop``); the CPG is simulated at the sa
 Writes into --out: summary.json (per u0: speed over the second half, distance, fell, min_hip_height,
 max_constraint_drift; rnn: tracking_error, RMS of the angles against the CPG's, and
 reference_tracking_error, against the network's own), postures.png (stick figures every 0.05 s over
-the first 5 s, like Figures 4.6/4.7), angles.png (θ1..θ4 over time) and with --gif walk.gif.
+the first 5 s, like Figures 4.6/4.7), angles.png (θ1..θ4 over time) and with --gif walk.gif; the
+pictures show at most 8 walkers, spread evenly over the u0 list.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -26,13 +26,16 @@ from tqdm import tqdm
 from biped import closed_loop, figures
 from biped.integrators import INTEGRATORS
 from biped.simulate import simulate_walkers
-from leakyrnn.checkpoint import CheckpointError
+from leakyrnn.checkpoint import CheckpointError, write_json
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
+from leakyrnn.grid import format_value, shortened
 
 CONTROLLERS = ("rnn", "cpg")
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "biped" / "networks" / "walker.pt"
 RECORD_HZ = 100.0
 METRICS = ("speed", "distance", "fell", "min_hip_height", "max_constraint_drift")
+MAX_SECONDS = 3600.0  # an hour of walking: 3.6e7 body steps a walker
+MAX_DRAWN = 8  # walkers drawn in the pictures
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -43,13 +46,15 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="a biped training checkpoint (default: the bundled biped/networks/walker.pt)")
     parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[5.0], metavar="LIST",
                         help="tonic input(s), comma-separated; several walk as one batch (default 5.0)")
-    parser.add_argument("--seconds", type=number(float), default=10.0, help="how long to walk (default 10)")
+    parser.add_argument("--seconds", type=number(float, 1 / RECORD_HZ, True, MAX_SECONDS), default=10.0,
+                        help=f"how long to walk, at least one sample (1/{RECORD_HZ:g} s), less than "
+                             f"{MAX_SECONDS:g} (default 10)")
     parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment",
                         help="segment: each segment its own PD torque (SPEC §6, default); "
                              "literal: (4.10) as printed, unstable")
     parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4")
     parser.add_argument("--out", type=Path, default=None,
-                        help="output folder (default walks/<controller>_u0<values>; never overwritten)")
+                        help="output folder (default runs/walk/<controller>_u0<values>; never overwritten)")
     parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser.parse_args(argv)
@@ -95,27 +100,54 @@ def summarise(args, walk, cpg) -> dict:
     return {**settings, **walkers[0]} if len(walkers) == 1 else {**settings, "walkers": walkers}
 
 
+def drawn_walkers(count: int) -> list[int]:
+    """The walkers the pictures show: all of them, or MAX_DRAWN spread evenly from first to last."""
+    if count <= MAX_DRAWN:
+        return list(range(count))
+    return sorted({round(i * (count - 1) / (MAX_DRAWN - 1)) for i in range(MAX_DRAWN)})
+
+
+def draw(args, walk, cpg, out: Path) -> list[str]:
+    """postures.png, angles.png (and walk.gif) of the walkers :func:`drawn_walkers` picks."""
+    shown = drawn_walkers(len(args.u0))
+    labels = [f"{args.controller}, u0 = {args.u0[b]:g}" for b in shown]
+    hip, angles = walk.hip[:, shown], walk.angles[:, shown]
+    figures.plot_postures(hip, angles, RECORD_HZ, labels, out / "postures.png")
+    figures.plot_angles(walk.time, angles, labels, out / "angles.png",
+                        reference=None if cpg is None else walk.reference[:, shown],
+                        cpg=None if cpg is None else cpg.angles[:, shown])
+    pictures = ["postures.png", "angles.png"]
+    if args.gif:
+        figures.animate(hip, angles, RECORD_HZ, labels, out / "walk.gif")
+        pictures.append("walk.gif")
+    if len(shown) < len(args.u0):
+        print(f"the pictures show {len(shown)} of the {len(args.u0)} walkers: u0 = "
+              f"{', '.join(f'{args.u0[b]:g}' for b in shown)}")
+    return pictures
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         if args.gif and not figures.animation.writers.is_available("pillow"):
             raise RuntimeError("--gif needs the pillow package (pip install pillow)")
         network = closed_loop.load_network(args.checkpoint) if args.controller == "rnn" else None
-        out = fresh_directory(args.out or Path("walks") / f"{args.controller}_u0{','.join(f'{u:g}' for u in args.u0)}")
+        name = shortened(f"{args.controller}_u0{','.join(map(format_value, args.u0))}")
+        out = fresh_directory(args.out or Path("runs") / "walk" / name)
         out.mkdir(parents=True, exist_ok=True)
-    except (CheckpointError, RuntimeError, OSError) as error:
+    except (CheckpointError, RuntimeError) as error:
         print(f"walk.py: error: {error}", file=sys.stderr)
         return 2
-    walk, cpg = simulate(args, network)
-    (out / "summary.json").write_text(json.dumps(summarise(args, walk, cpg), indent=2) + "\n")
-    labels = [f"{args.controller}, u0 = {u:g}" for u in args.u0]
-    figures.plot_postures(walk.hip, walk.angles, RECORD_HZ, labels, out / "postures.png")
-    figures.plot_angles(walk.time, walk.angles, labels, out / "angles.png",
-                        reference=None if cpg is None else walk.reference, cpg=None if cpg is None else cpg.angles)
-    pictures = ["postures.png", "angles.png"]
-    if args.gif:
-        figures.animate(walk.hip, walk.angles, RECORD_HZ, labels, out / "walk.gif")
-        pictures.append("walk.gif")
+    except OSError as error:
+        print(f"walk.py: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
+        return 2
+    try:
+        walk, cpg = simulate(args, network)
+    except KeyboardInterrupt:
+        print(f"walk.py: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
+        return 130
+    write_json(summarise(args, walk, cpg), out / "summary.json")
+    pictures = draw(args, walk, cpg, out)
     for b, u0 in enumerate(args.u0):
         state = "FELL" if walk.fell[b] else "walked"
         print(f"u0 = {u0:g}: {state}, speed {walk.speed[b].item():.3f} m/s over the second half, "

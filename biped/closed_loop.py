@@ -31,7 +31,6 @@ import torch
 
 from leakyrnn.checkpoint import CheckpointError, load_checkpoint
 from leakyrnn.network import LeakyRNN
-from leakyrnn.training import TrainConfig
 
 from . import body as bd
 from . import simulate as sim
@@ -96,14 +95,20 @@ def load_network(path) -> LeakyRNN:
     weights of its best training error (``best_model``; ``model``, the last weights, if absent).
     Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint."""
     payload = load_checkpoint(path, kind="biped")
-    config = TrainConfig.from_dict(payload["config"])
+    config, weights = payload["config"], payload.get("best_model", payload["model"])
+    hidden = config.get("hidden")
     try:
-        network = LeakyRNN(2, config.hidden, 4, dt=config.dt, activation=config.activation,
-                           tau_min=config.tau_min, dtype=getattr(torch, config.dtype))
-        network.load_state_dict(payload.get("best_model", payload["model"]))
-    except (RuntimeError, ValueError, TypeError, AttributeError) as error:
-        raise CheckpointError(f"checkpoint {path} does not hold a 2-{config.hidden}-4 walking network "
-                              f"({type(error).__name__})") from None
+        if not isinstance(hidden, int) or weights["W"].shape != (hidden + 6, hidden + 6):
+            raise ValueError("its W does not fit its config's hidden size")
+        if config.get("dtype", "float64") not in ("float64", "float32"):
+            raise ValueError(f"dtype {config.get('dtype')!r}")
+        network = LeakyRNN(2, hidden, 4, dt=config["dt"], activation=config["activation"],
+                           tau_min=config.get("tau_min", 0.05), dtype=getattr(torch, config.get("dtype", "float64")))
+        network.load_state_dict(weights)
+    except (RuntimeError, ValueError, TypeError, AttributeError, KeyError) as error:
+        detail = (str(error).strip().splitlines() or [""])[0][:160]
+        raise CheckpointError(f"checkpoint {path} does not hold a 2-{hidden}-4 walking network "
+                              f"({type(error).__name__}: {detail})") from None
     return network
 
 

@@ -77,6 +77,19 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("LEAKYRNN_CACHE", Path.home() / ".cache" / "leakyrnn"))
 
 
+def check_cache_folder(folder: Path) -> None:
+    """Make sure ``folder`` is (or can be made) a writable folder, before minutes of simulating."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ValueError(f"the data cache {folder} (LEAKYRNN_CACHE) is not a folder: it, or a folder "
+                         f"above it, is a file") from None
+    except OSError as error:
+        raise ValueError(f"cannot create the data cache {folder} (LEAKYRNN_CACHE): {error.strerror}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write the data cache {folder} (LEAKYRNN_CACHE): permission denied")
+
+
 def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, test_u0: Sequence[float] = TEST_U0,
                  dt: float = 1e-4, integrator: str = "rk4", taps: int = 401, cutoff_hz: float = 40.0,
                  sample_hz: float = 100.0, body: BodyParams = BodyParams(), cpg: CPGParams = CPGParams(),
@@ -105,6 +118,7 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
         with np.load(path) as stored:
             arrays = {name: stored[name] for name in stored.files}
     else:
+        check_cache_folder(path.parent)
         arrays = _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress)
         with atomic_writer(path) as file:
             np.savez(file, **arrays)

@@ -1,13 +1,18 @@
-"""Checkpoints written so that nothing already on disk is ever lost.
+"""Checkpoints and results written so that nothing already on disk is ever lost.
 
-A checkpoint is written to a temporary file beside its destination, flushed to
-disk, and renamed over it; a crash at any moment leaves either the old file or
-the new one, never a torn one.
+A checkpoint (or summary) is written to a temporary file beside its destination,
+flushed to disk, and renamed over it; a crash at any moment leaves either the old
+file or the new one, never a torn one (a temporary file left by a crash is removed
+by :func:`remove_stale_temporaries`).  One process at a time writes a run's folder:
+:class:`FolderLock`.  Checkpoints load without running code: :func:`load_checkpoint`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -44,6 +49,57 @@ def save_atomically(payload, path: str | os.PathLike) -> None:
         torch.save(_compact(payload), file)
 
 
+def remove_stale_temporaries(path: str | os.PathLike) -> None:
+    """Delete the temporary files a crash during :func:`atomic_writer` left beside ``path``."""
+    path = Path(path)
+    for temporary in path.parent.glob(path.name + ".*.tmp"):
+        temporary.unlink(missing_ok=True)
+
+
+def plain_json(value):
+    """``value`` with every NaN or ±Infinity float replaced by None (JSON has no such numbers)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: plain_json(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_json(item) for item in value]
+    return value
+
+
+def write_json(value, path: str | os.PathLike) -> None:
+    """Write ``value`` as standard JSON (NaN and Infinity as null) through a temporary file and a rename."""
+    with atomic_writer(path) as file:
+        file.write((json.dumps(plain_json(value), indent=2, allow_nan=False) + "\n").encode())
+
+
+class FolderLock:
+    """An exclusive lock on the folder ``path`` (``fcntl.flock`` on its file ``train.lock``), so one
+    process at a time writes it; the operating system releases it when the process ends, however it
+    ends.  A second process is refused with a ``FolderInUse``."""
+
+    name = "train.lock"
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path) / self.name
+        self.file = open(self.path, "a")  # noqa: SIM115 (held until release)
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.file.close()
+            raise FolderInUse(f"{self.path.parent} is being written by another process (it holds "
+                              f"{self.path}); wait for it to end or choose another folder") from None
+
+    def release(self) -> None:
+        if not self.file.closed:
+            fcntl.flock(self.file, fcntl.LOCK_UN)
+            self.file.close()
+
+
+class FolderInUse(RuntimeError):
+    """Another process holds a folder's :class:`FolderLock`."""
+
+
 def _compact(value):
     if isinstance(value, torch.Tensor):
         return value.clone() if value.untyped_storage().nbytes() > value.nbytes else value
@@ -58,18 +114,37 @@ class CheckpointError(ValueError):
     """A checkpoint that is missing, unreadable, or not what the caller needs."""
 
 
-def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> dict:
-    """Load a checkpoint written by this package; ``kind`` checks what it holds (e.g. its task)."""
+def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
+                    keys: tuple[str, ...] = ("config", "model")) -> dict:
+    """Load a checkpoint written by this package; ``kind`` checks what it holds (e.g. its task).
+
+    The file is unpickled with ``torch.load(weights_only=True)``: only tensors and plain
+    containers and numbers (dict, list, str, float, int, bool, None) are rebuilt, so a
+    foreign or malicious pickle is refused before any of its code can run.  ``keys`` are the
+    entries the caller needs; ``config`` must be a dict.
+    """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise CheckpointError(f"checkpoint {path} does not exist")
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint {path} is a directory, not a checkpoint file")
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} is not a regular file")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:  # torch raises many types for a corrupt file
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many types for a corrupt or foreign file
         raise CheckpointError(f"checkpoint {path} is corrupt or not a leakyrnn checkpoint "
                               f"({type(error).__name__})") from None
-    if not isinstance(payload, dict) or "config" not in payload or "model" not in payload:
-        raise CheckpointError(f"checkpoint {path} is not a leakyrnn training checkpoint")
+    if not isinstance(payload, dict):
+        raise CheckpointError(f"checkpoint {path} is not a leakyrnn checkpoint (it holds a "
+                              f"{type(payload).__name__}, not a dict)")
+    missing = [key for key in keys if key not in payload]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} is not a leakyrnn training checkpoint "
+                              f"(no {', '.join(map(repr, missing))})")
+    if not isinstance(payload["config"], dict):
+        raise CheckpointError(f"checkpoint {path} is not a leakyrnn training checkpoint (its config is a "
+                              f"{type(payload['config']).__name__}, not a dict)")
     if kind is not None and payload["config"].get("task") != kind:
         raise CheckpointError(f"checkpoint {path} holds a {payload['config'].get('task')!r} network, "
                               f"but a {kind!r} network is needed")

@@ -15,6 +15,24 @@ test error), ``checkpoint.pt`` (everything the run depends on, written every
 ``checkpoint_every`` epochs through a temporary file and a rename) and, at the
 end, ``summary.json``.  ``fit(..., resume=True)`` continues from the checkpoint
 and ends bitwise identical to an uninterrupted run on the CPU.
+
+A run *diverges* (it stops, is marked ``diverged`` in summary.json and ``*`` in a
+grid's table, as the thesis marks runs "terminated because of instability or
+divergence") when
+
+1. an epoch's cost is NaN/Inf or above ``divergence_factor`` times the first epoch's
+   (checked every epoch, before its step);
+2. an evaluation's error is NaN/Inf, or a weight or time constant is not finite or
+   above ``WEIGHT_LIMIT`` in magnitude (checked every evaluation);
+3. its training error (2.16) has been above the untrained network's (epoch 0) at every
+   evaluation for ``divergence_window`` epochs: with bounded outputs (a sigmoid) a run
+   that blew up cannot grow without limit, it stalls worse than it began.  Healthy
+   runs rise above their start only briefly: over seeds 0-3 of Figure 3.3's grid
+   (3000 epochs) the longest such stretch of c = 0.1, 0.3, 1 is 1000 epochs (c = 1,
+   seed 2, which then learns to 1.72), while c = 3 and 10 never get below it.
+
+The untrained network is evaluated once, at epoch 0 (not logged): it is the first
+"best", so a run that never improves on it keeps the untrained weights as its best.
 """
 
 from __future__ import annotations
@@ -22,7 +40,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, fields
@@ -34,7 +51,8 @@ from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from .checkpoint import CheckpointError, load_checkpoint, save_atomically
+from .checkpoint import (CheckpointError, FolderLock, load_checkpoint, remove_stale_temporaries,
+                         save_atomically, write_json)
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
@@ -46,12 +64,18 @@ from .regularization import add_weight_penalty_grad_
 from .tasks import SequenceTask
 
 OPTIMIZERS = ("gd", "momentum", "dbd", "adam")
+WEIGHT_LIMIT = 1e12  # |W| or |τ| beyond this is divergence (rule 2): healthy figure-8 runs stay below 100
+CHECKPOINT_KEYS = ("config", "model", "optimizer", "epoch", "elapsed_s", "best", "best_model", "diverged")
 LOSSES = ("mse", "xent")
 
 
 @dataclass
 class TrainConfig:
-    """Everything that shapes a run; stored whole in ``summary.json`` and the checkpoint."""
+    """Everything that shapes a run; stored whole in ``summary.json`` and the checkpoint.
+
+    The field defaults are the library's; :meth:`for_task` adds each task's own
+    (:data:`TASK_DEFAULTS`) and is where train.py takes every default from.
+    """
 
     task: str = "figure8"
     epochs: int = 2000
@@ -76,6 +100,7 @@ class TrainConfig:
     segment_length: int | None = None  # keep the trajectory every this many steps (leakyrnn.segments)
     init_range: float = 0.1
     divergence_factor: float = 10.0
+    divergence_window: int = 2000  # epochs above the untrained error that make a run diverged; 0: never
     seed: int = 0
     dtype: str = "float64"
     device: str = "cpu"
@@ -98,9 +123,27 @@ class TrainConfig:
                 self.checkpoint_every, self.seconds)
 
     @classmethod
+    def for_task(cls, task: str = "figure8", **settings) -> "TrainConfig":
+        """The thesis's configuration for ``task`` (the field defaults, then :data:`TASK_DEFAULTS`),
+        with ``settings`` on top."""
+        if task not in TASK_DEFAULTS:
+            raise ValueError(f"task must be one of {', '.join(TASK_DEFAULTS)}, got {task!r}")
+        return cls(**{"task": task, **TASK_DEFAULTS[task], **settings})
+
+    @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in values.items() if k in known})
+
+
+BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data
+# Each task's settings where they differ from TrainConfig's: the figure 8 of chapter 3, the
+# biped of chapter 4.  The figure 8's τ floor is dt (= 1): with the library's 0.05 (the biped's
+# floor, where dt/τ_min = 0.2) a neuron can reach dt/τ = 20 and the Euler step (2.14) blows up;
+# at c = 1 that stalled 3 of 4 seeds at E ≈ 5.7, while with τ_min = dt all 4 learn.
+TASK_DEFAULTS = {"figure8": {"tau_min": 1.0},
+                 "biped": {"dt": BIPED_DT, "hidden": 10, "activation": "relu", "lr": 0.01,
+                           "grad_threshold": 10.0, "plot_every": 5000}}
 
 
 def parse_dropout(text: str) -> tuple[str, float]:
@@ -214,36 +257,66 @@ class Run:
     def __init__(self, config: TrainConfig, task: SequenceTask, logdir: Path, resume: bool,
                  figures: dict | None = None):
         self.config, self.logdir = config, Path(logdir)
-        self.logdir.mkdir(parents=True, exist_ok=True)
         self.network = build_network(config, task)
         self.optimizer = build_optimizer(config, self.network)
         self.dropout = build_dropout(config, self.network)
         self.evaluation_masks = evaluation_masks(self.dropout)
         self.start_epoch, self.elapsed, self.diverged = 0, 0.0, False
         self.best = {"train_error": math.inf, "train_epoch": None, "test_error": math.inf,
-                     "test_epoch": None, "initial_error": None}
+                     "test_epoch": None, "initial_error": None, "untrained_error": None, "worse_since": None}
         self.best_weights = {k: v.clone() for k, v in self.network.state_dict().items()}
-        if resume:
-            self._load(config)
-        self.curves = CurveFile(self.logdir / "curves.csv", self.start_epoch if resume else None)
-        self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch if resume else None)
         self.train_error = self.test_error = math.nan
         self.final_errors: dict[str, float] = {}  # "train", "test" (and "test_upper_half", … for groups)
+        self.logdir.mkdir(parents=True, exist_ok=True)
+        self.lock = FolderLock(self.logdir)  # held until finish (or the process ends)
+        checkpoint = self.logdir / "checkpoint.pt"
+        try:
+            remove_stale_temporaries(checkpoint)
+            if resume:
+                self._load(config)
+            elif checkpoint.exists():
+                raise CheckpointError(f"{self.logdir} already holds a run (checkpoint.pt); continue it "
+                                      f"with resume (train.py --resume) or choose another folder")
+        except BaseException:
+            self.lock.release()
+            raise
+        self.was_finished = resume and (self.start_epoch >= config.epochs or self.diverged)
+        self.curves = CurveFile(self.logdir / "curves.csv", self.start_epoch if resume else None)
+        # TensorBoard hides what earlier event files hold from purge_step on: a resumed run logged
+        # its checkpoint's epoch already, one started over logged nothing that stays.
+        self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch + 1 if resume else 0)
         # Per split, laid out at the first plot; a population's runs share them (one task).
         self.figures: dict[str, OutputsFigure] = {} if figures is None else figures
         self.epoch, self.stopped = self.start_epoch, self.diverged
+        self.checkpoint_epoch = self.start_epoch if resume else 0  # the epoch a resume would continue from
 
     def _load(self, config: TrainConfig) -> None:
         path = self.logdir / "checkpoint.pt"
-        state = load_checkpoint(path, kind=config.task)
-        if TrainConfig.from_dict(state["config"]) != config:
+        state = load_checkpoint(path, kind=config.task, keys=CHECKPOINT_KEYS)
+        try:
+            same = TrainConfig.from_dict(state["config"]) == config
+        except (TypeError, ValueError):
+            same = False
+        if not same:
             raise CheckpointError(f"checkpoint {path} was written with another configuration; "
                                   f"resume with the same flags")
-        self.network.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.start_epoch, self.elapsed = state["epoch"], state["elapsed_s"]
-        self.best, self.best_weights = state["best"], state["best_model"]
-        self.diverged = state["diverged"]
+        try:
+            self.network.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.start_epoch, self.elapsed = int(state["epoch"]), float(state["elapsed_s"])
+            self.best = {**self.best, **state["best"]}
+            self.best_weights = {name: state["best_model"][name].clone() for name in self.best_weights}
+            self.diverged = bool(state["diverged"])
+            errors = state.get("errors", {})  # the last evaluation's errors, for a finished run's summary
+            self.train_error = float(errors.get("train", math.nan))
+            self.test_error = float(errors.get("test", math.nan))
+            self.final_errors = {name: float(value) for name, value in errors.get("final", {}).items()}
+        except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as error:
+            detail = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+            raise CheckpointError(f"checkpoint {path} does not fit this run ({type(error).__name__}: "
+                                  f"{detail[:200]})") from None
+        if not 0 <= self.start_epoch <= config.epochs:
+            raise CheckpointError(f"checkpoint {path} is at epoch {self.start_epoch}, outside 0..{config.epochs}")
 
     def training_mask(self, epoch: int) -> torch.Tensor | None:
         return None if self.dropout is None else self.dropout.training_mask(epoch).to(self.config.device)
@@ -260,8 +333,9 @@ class Run:
             clip_parameter_grad_norm_(network.parameters(), config.clip_norm)
 
     def check_divergence(self, loss: float, epoch: int) -> None:
-        """NaN/Inf, or an error above ``divergence_factor`` times the first one: stop this run
-        (before this epoch's step: the weights stay those that gave the error)."""
+        """Rule 1 of :data:`DIVERGENCE_RULE` on this epoch's cost: NaN/Inf, or above
+        ``divergence_factor`` times the first one: stop this run (before this epoch's step: the
+        weights stay those that gave the error)."""
         if self.best["initial_error"] is None:
             self.best["initial_error"] = loss
         if not (math.isfinite(loss) and loss <= self.config.divergence_factor * self.best["initial_error"]):
@@ -269,13 +343,39 @@ class Run:
             self.epoch = epoch  # this epoch's step is not taken
 
     def save_checkpoint(self, epoch: int, seconds: float) -> None:
+        self.checkpoint_epoch = epoch
+        errors = {"train": self.train_error, "test": self.test_error, "final": self.final_errors}
         save_atomically({"config": asdict(self.config), "model": self.network.state_dict(),
                          "optimizer": self.optimizer.state_dict(), "epoch": epoch, "elapsed_s": seconds,
-                         "best": self.best, "best_model": self.best_weights, "diverged": self.diverged},
+                         "best": self.best, "best_model": self.best_weights, "diverged": self.diverged,
+                         "errors": errors},
                         self.logdir / "checkpoint.pt")
 
+    def record_untrained(self, scores: dict) -> None:
+        """The untrained network's errors (epoch 0): the first best, and rule 3's yardstick."""
+        train_error, test_error = scores["train"][1].mean().item(), scores["test"][1].mean().item()
+        self.best.update(untrained_error=train_error)
+        if math.isfinite(train_error):
+            self.best.update(train_error=train_error, train_epoch=0)
+        if math.isfinite(test_error):
+            self.best.update(test_error=test_error, test_epoch=0)
+
+    def check_bounded_divergence(self, done: int) -> None:
+        """Rules 2 and 3 of the module's divergence rule, after an evaluation at epoch ``done``."""
+        largest = max(self.network.W.detach().abs().max().item(), self.network.tau.detach().abs().max().item())
+        untrained, window = self.best["untrained_error"], self.config.divergence_window
+        if untrained is not None and self.train_error > untrained:
+            if self.best["worse_since"] is None:
+                self.best["worse_since"] = done
+        else:
+            self.best["worse_since"] = None
+        stalled = bool(window) and self.best["worse_since"] is not None and done - self.best["worse_since"] >= window
+        if not math.isfinite(largest) or largest > WEIGHT_LIMIT or stalled:
+            self.diverged = self.stopped = True
+
     def record(self, done: int, loss: float, scores: dict, task: SequenceTask) -> None:
-        """Log an evaluation: curves, each pattern's error, the smallest τ, figures; track the best."""
+        """Log an evaluation: curves, each pattern's error, the smallest τ, figures; track the best;
+        check for divergence."""
         mean_errors = {name: errors.mean().item() for name, (_, errors) in scores.items()}
         self.train_error, self.test_error = mean_errors["train"], mean_errors["test"]
         if not (math.isfinite(self.train_error) and math.isfinite(self.test_error)):
@@ -302,9 +402,14 @@ class Run:
                     self.figures[split] = OutputsFigure(targets, labels, task.output_names, task.dt)
                 image = self.figures[split].image(scores[split][0], f"{task.name} {split}, epoch {done}")
                 log_image(self.writer, f"outputs/{split}", image, done)
+        self.check_bounded_divergence(done)
 
     def finish(self, wall_time: float, population_size: int) -> dict:
+        """Write the last checkpoint and summary.json (standard JSON: a NaN error is null) and unlock;
+        a run that had finished before it was resumed keeps its own wall time and results."""
         self.writer.close()
+        if self.was_finished:
+            wall_time = self.elapsed
         self.save_checkpoint(self.epoch, wall_time)  # its best_model holds the best weights, diverged or not
         summary = {
             "final_train_error": self.train_error, "final_test_error": self.test_error,
@@ -315,7 +420,8 @@ class Run:
             "final_errors": self.final_errors,
             "config": asdict(self.config),
         }
-        (self.logdir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_json(summary, self.logdir / "summary.json")
+        self.lock.release()
         return summary
 
 
@@ -338,8 +444,13 @@ def population_scores(population: Population, runs: list[Run], positions: list[i
 
 
 def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list[str | Path],
-                   progress: bool = True, resume: bool = False) -> list[dict]:
+                   progress: bool = True, resume: bool | list[bool] = False) -> list[dict]:
     """Train one network per config on ``task``, together; return the summaries written to ``logdirs``.
+
+    ``resume`` (one for all, or one per run) continues a run from its ``checkpoint.pt``; a run
+    not resumed starts at epoch 0 in a folder that holds no checkpoint.  Each folder is locked
+    (:class:`~leakyrnn.checkpoint.FolderLock`) while its run trains.  Ctrl-C raises
+    :class:`TrainingInterrupted`.
 
     The configs must agree on :meth:`TrainConfig.shape_key` (size, activation, dt, …);
     learning constants, optimizers and their settings, regularisation, dropout and
@@ -351,15 +462,52 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
     config = configs[0]
     task = task.to(config.device, getattr(torch, config.dtype))
     figures = {}  # the runs' outputs figures, drawn one after another
-    runs = [Run(c, task, logdir, resume, figures) for c, logdir in zip(configs, logdirs)]
+    resumes = resume if isinstance(resume, list) else [resume] * len(configs)
+    runs = []
+    try:
+        for run_config, logdir, resumed in zip(configs, logdirs, resumes, strict=True):
+            runs.append(Run(run_config, task, logdir, resumed, figures))
+    except BaseException:
+        for run in runs:
+            run.writer.close()
+            run.lock.release()
+        raise
     population = Population([run.network for run in runs], [run.optimizer for run in runs])
     objective = pattern_cross_entropies if config.loss == "xent" else pattern_errors
     n_steps = task.train_inputs.shape[0]
     start_epoch = min(run.start_epoch for run in runs)
+    fresh = [position for position, run in enumerate(runs) if run.start_epoch == 0]
+    for position, scores in zip(fresh, population_scores(population, runs, fresh, task) if fresh else []):
+        runs[position].record_untrained(scores)
     started = time.perf_counter() - max(run.elapsed for run in runs)
     bar = tqdm(range(start_epoch, config.epochs), disable=not progress, unit="epoch",
                desc=task.name if len(runs) == 1 else f"{task.name} x{len(runs)}",
                initial=start_epoch, total=config.epochs)
+    try:
+        _train(runs, population, task, objective, n_steps, started, bar)
+    except KeyboardInterrupt:
+        bar.close()
+        for run in runs:
+            run.writer.close()
+        raise TrainingInterrupted(max(run.epoch for run in runs),
+                                  min(run.checkpoint_epoch for run in runs)) from None
+    wall_time = time.perf_counter() - started
+    return [run.finish(wall_time, len(runs)) for run in runs]
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training: ``epoch`` reached, ``checkpoint_epoch`` the newest epoch every run can
+    resume from."""
+
+    def __init__(self, epoch: int, checkpoint_epoch: int):
+        super().__init__(epoch, checkpoint_epoch)
+        self.epoch, self.checkpoint_epoch = epoch, checkpoint_epoch
+
+
+def _train(runs: list[Run], population: Population, task: SequenceTask, objective, n_steps: int,
+           started: float, bar) -> None:
+    """The epochs of :func:`fit_population` (``bar`` iterates them)."""
+    config = runs[0].config
     for epoch in bar:
         active = [k for k, run in enumerate(runs) if not run.stopped and run.start_epoch <= epoch]
         if not active:
@@ -398,8 +546,6 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
                 if not run.stopped:
                     run.writer.flush()
                     run.save_checkpoint(done, time.perf_counter() - started)
-    wall_time = time.perf_counter() - started
-    return [run.finish(wall_time, len(runs)) for run in runs]
 
 
 def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: bool = True,

@@ -28,8 +28,8 @@ def test_population_equals_one_by_one(tmp_path):
         alone = fit(config, task, tmp_path / f"alone{k}", progress=False)
         for key in ("final_train_error", "best_test_error", "epochs_run", "diverged"):
             assert repr(summary[key]) == repr(alone[key]), (k, key)  # repr: nan equals nan
-        mine = torch.load(tmp_path / f"pop{k}" / "checkpoint.pt", weights_only=False)["model"]
-        theirs = torch.load(tmp_path / f"alone{k}" / "checkpoint.pt", weights_only=False)["model"]
+        mine = torch.load(tmp_path / f"pop{k}" / "checkpoint.pt", weights_only=True)["model"]
+        theirs = torch.load(tmp_path / f"alone{k}" / "checkpoint.pt", weights_only=True)["model"]
         for name in theirs:
             torch.testing.assert_close(mine[name], theirs[name], rtol=0, atol=0)
     assert together[-1]["diverged"] and not any(s["diverged"] for s in together[:-1])
@@ -81,8 +81,8 @@ def test_a_resumed_population_ends_bitwise_where_an_uninterrupted_one_ends(tmp_p
     resumed = fit_population(configs, task, interrupted, progress=False, resume=True)
     for k in range(3):
         assert resumed[k]["final_train_error"] == whole[k]["final_train_error"], k
-        expected = torch.load(tmp_path / f"whole{k}" / "checkpoint.pt", weights_only=False)
-        got = torch.load(interrupted[k] / "checkpoint.pt", weights_only=False)
+        expected = torch.load(tmp_path / f"whole{k}" / "checkpoint.pt", weights_only=True)
+        got = torch.load(interrupted[k] / "checkpoint.pt", weights_only=True)
         for key, value in expected["model"].items():
             assert torch.equal(got["model"][key], value), (k, key)
         for index, state in expected["optimizer"]["state"].items():

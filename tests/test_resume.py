@@ -24,7 +24,7 @@ def train(*flags):
 
 def checkpoint_epoch(path: Path) -> int:
     try:
-        return torch.load(path, weights_only=False)["epoch"]
+        return torch.load(path, weights_only=True)["epoch"]
     except Exception:  # not written yet
         return 0
 
@@ -45,8 +45,8 @@ def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
     assert resumed.wait() == 0, resumed.stderr.read()
     assert uninterrupted.wait() == 0, uninterrupted.stderr.read()
 
-    expected = torch.load(whole / "checkpoint.pt", weights_only=False)
-    got = torch.load(killed / "checkpoint.pt", weights_only=False)
+    expected = torch.load(whole / "checkpoint.pt", weights_only=True)
+    got = torch.load(killed / "checkpoint.pt", weights_only=True)
     assert got["epoch"] == expected["epoch"] == 240
     for name in ("model", "best_model"):
         for key in expected[name]:

@@ -25,7 +25,7 @@ def test_short_figure8_run_writes_its_results(tmp_path):
     assert summary["epochs_run"] == 60 and summary["diverged"] is False
     assert summary["best_train_error"] < 5.3  # the untrained network scores 5.33 at seed 0
     assert summary["config"]["lr"] == 0.3
-    checkpoint = torch.load(logdir / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(logdir / "checkpoint.pt", weights_only=True)
     assert checkpoint["epoch"] == 60 and "W" in checkpoint["model"]
     assert any(p.name.startswith("events.out.tfevents") for p in logdir.iterdir())
 
