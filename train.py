@@ -133,6 +133,8 @@ def parse_args(argv=None) -> argparse.Namespace:
             "in the backward: the same gradients in less memory (None: keep every step)")
     setting("divergence_factor", number(float, 1), "a run whose error exceeds this times its first error has "
             "diverged")
+    setting("divergence_window", number(int, 0, True), "a run whose training error stays above the untrained "
+            "network's for this many epochs has diverged (half of it at the run's end); 0: never")
     setting("dtype", choice(("float64", "float32")))
     setting("device", str)
     setting("eval_every", positive_int)
@@ -169,13 +171,14 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def check_folder(path: Path) -> None:
-    """Refuse a --logdir that cannot be a folder: a file, a name too long for the file system."""
-    existing = path
-    while not existing.exists() and existing != existing.parent:
+    """Refuse a --logdir that cannot be a folder: a file, or a name too long for the file system."""
+    existing = path.absolute()
+    while existing != existing.parent and not os.path.lexists(existing):  # lexists: False for a long name
         existing = existing.parent
-    if existing.exists() and not existing.is_dir():
-        raise ValueError(f"--logdir {path}: {existing} is a file, not a folder")
-    limit = os.pathconf(existing, "PC_NAME_MAX") if existing.exists() else 255
+    if not existing.is_dir():
+        raise ValueError(f"--logdir {path}: {os.path.relpath(existing) if not path.is_absolute() else existing} "
+                         f"is a file, not a folder")
+    limit = os.pathconf(existing, "PC_NAME_MAX")
     for part in path.parts:
         if len(os.fsencode(part)) > limit - 3:  # room for fresh_directory's "-2"
             raise ValueError(f"--logdir: the name {part[:16]}… is {len(os.fsencode(part))} bytes long; "

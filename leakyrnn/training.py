@@ -25,11 +25,13 @@ divergence") when
 2. an evaluation's error is NaN/Inf, or a weight or time constant is not finite or
    above ``WEIGHT_LIMIT`` in magnitude (checked every evaluation);
 3. its training error (2.16) has been above the untrained network's (epoch 0) at every
-   evaluation for ``divergence_window`` epochs: with bounded outputs (a sigmoid) a run
-   that blew up cannot grow without limit, it stalls worse than it began.  Healthy
-   runs rise above their start only briefly: over seeds 0-3 of Figure 3.3's grid
-   (3000 epochs) the longest such stretch of c = 0.1, 0.3, 1 is 1000 epochs (c = 1,
-   seed 2, which then learns to 1.72), while c = 3 and 10 never get below it.
+   evaluation for ``divergence_window`` epochs (the run stops there), or for half of
+   that when the run ends (it ends worse than it began).  With bounded outputs (a
+   sigmoid) a run that blew up cannot grow without limit: it stalls worse than it
+   began.  Healthy runs rise above their start for a while only: over seeds 0-3 of
+   Figure 3.3's grid (3000 epochs) the longest such stretch of c = 0.1, 0.3, 1 is 990
+   epochs (c = 1, seed 2, which then learns to 1.72; over seeds 4-11 at c = 1, 1360
+   epochs, seed 6, then 2.38), while c = 3 and 10 never get below their start.
 
 The untrained network is evaluated once, at epoch 0 (not logged): it is the first
 "best", so a run that never improves on it keeps the untrained weights as its best.
@@ -369,7 +371,8 @@ class Run:
                 self.best["worse_since"] = done
         else:
             self.best["worse_since"] = None
-        stalled = bool(window) and self.best["worse_since"] is not None and done - self.best["worse_since"] >= window
+        worse_for = math.nan if self.best["worse_since"] is None else done - self.best["worse_since"]
+        stalled = bool(window) and (worse_for >= window or (done == self.config.epochs and worse_for >= window / 2))
         if not math.isfinite(largest) or largest > WEIGHT_LIMIT or stalled:
             self.diverged = self.stopped = True
 

@@ -4,8 +4,10 @@ table of every case and the message it gets."""
 
 import contextlib
 import io
+import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -51,6 +53,18 @@ TRAIN_CASES = [
     (["--dropout", "groups", "--hidden", "5"], "n_hidden"),
     (["--tau-init", "0.5"], "tau_init (0.5) must be >= tau_min (1.0)"),
     (["--task", "biped", "--dt", "0.02"], "the biped's data is sampled at dt = 0.01 s; --dt 0.02 does not match"),
+    (["--dt", "200"], "--dt 200 leaves no time step in a figure-8 pattern (64 time units): dt must be at most 128"),
+    (["--dt", "1e-300"], "more than this machine's"),
+    (["--hidden", "10000000"], "--hidden 10000000 with 64 time steps a pattern (--dt 1) needs about"),
+    (["--task", "biped", "--seconds", "1e9"], "more than this machine's"),
+    (["--lr", "0.1,0.3,0.1"], "--lr lists 0.1 more than once; each value makes one run, give each once"),
+    (["--lr", "1,1.0"], "--lr lists 1 more than once"),
+    (["--logdir", "x" * 300], "--logdir: the name xxxxxxxxxxxxxxxx… is 300 bytes long"),
+    (["--logdir", "/proc/leakyrnn-run"], "cannot write /proc/leakyrnn-run"),
+    (["--logdir", "/sys/leakyrnn-run"], "cannot write /sys/leakyrnn-run"),
+    (["--logdir", "/proc/leakyrnn-grid", "--lr", "0.1,0.3"], "cannot write /proc/leakyrnn-grid"),
+    (["--resume", "--logdir", "nothing-here"], "--resume: nothing-here holds no run to continue (no checkpoint.pt)"),
+    (["--resume", "--logdir", "nothing-here", "--lr", "0.1,0.3"], "--resume: nothing-here holds no grid to continue"),
 ]
 WALK_CASES = [
     (["--u0", "nan"], "--u0: must be a finite number"),
@@ -62,6 +76,11 @@ WALK_CASES = [
     (["--pd-law", "joint"], "invalid choice 'joint'"),
     (["--integrator", "rk45"], "invalid choice 'rk45'"),
     (["--checkpoint", "/nonexistent/walker.pt"], "does not exist"),
+    (["--checkpoint", "/dev/null"], "checkpoint /dev/null is not a regular file"),
+    (["--checkpoint", "/tmp"], "checkpoint /tmp is a directory, not a checkpoint file"),
+    (["--seconds", "1e9"], "--seconds: must be a finite number in [0.01, 3600)"),
+    (["--seconds", "1e-9"], "--seconds: must be a finite number in [0.01, 3600)"),
+    (["--out", "/proc/leakyrnn-walk"], "cannot write /proc/leakyrnn-walk"),
 ]
 
 
@@ -70,7 +89,13 @@ def run_tool(tool, argv, capsys):
         status = tool.main(argv)
     except SystemExit as exit_:
         status = exit_.code
-    return status, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "PosixPath" not in err and "invalid literal" not in err, err
+    return status, err
+
+
+def one_line(status, err, message):
+    return status == 2 and message in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("argv, message", TRAIN_CASES)
@@ -85,6 +110,77 @@ def test_walk_py(argv, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     status, err = run_tool(walk, ["--seconds", "0.01", "--no-progress", *argv], capsys)
     assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("name, value", [("LOCAL_WORLD_SIZE", "0"), ("LOCAL_WORLD_SIZE", "abc"),
+                                         ("WORLD_SIZE", "0"), ("WORLD_SIZE", "two"), ("RANK", "-1")])
+def test_torchrun_variables_are_checked(name, value, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("LEAKYRNN_THREADS", raising=False)
+    monkeypatch.setenv(name, value)
+    status, err = run_tool(train, ["--epochs", "1", "--lr", "0.1,0.3", "--no-progress"], capsys)
+    assert one_line(status, err, f"environment variable {name}={value!r}: expected an integer >="), err
+
+
+def test_torchrun_variables_without_a_peer_time_out(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for name, value in (("WORLD_SIZE", "2"), ("RANK", "1"), ("MASTER_ADDR", "127.0.0.1"), ("MASTER_PORT", "29731"),
+                        ("LEAKYRNN_JOIN_TIMEOUT", "1")):
+        monkeypatch.setenv(name, value)
+    status, err = run_tool(train, ["--epochs", "1", "--lr", "0.1,0.3", "--logdir", "grid", "--no-progress"], capsys)
+    assert one_line(status, err, "rank 1 of WORLD_SIZE=2 met no peers at 127.0.0.1:29731 within 1 s"), err
+
+
+def test_a_logdir_that_is_a_file_is_refused(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("taken").write_text("a file")
+    for extra in ([], ["--resume"], ["--lr", "0.1,0.3"], ["--lr", "0.1,0.3", "--resume"]):
+        status, err = run_tool(train, ["--epochs", "1", "--logdir", "taken", "--no-progress", *extra], capsys)
+        assert one_line(status, err, "--logdir taken: taken is a file, not a folder"), (extra, err)
+    status, err = run_tool(train, ["--epochs", "1", "--logdir", "taken/run", "--no-progress"], capsys)
+    assert one_line(status, err, "--logdir taken/run: taken is a file, not a folder"), err
+
+
+def test_a_cache_that_is_a_file_is_refused_before_simulating(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("cache").write_text("a file")
+    monkeypatch.setenv("LEAKYRNN_CACHE", str(tmp_path / "cache"))
+    started = time.perf_counter()
+    status, err = run_tool(train, ["--task", "biped", "--epochs", "1", "--no-progress"], capsys)
+    assert one_line(status, err, "the data cache"), err
+    assert "is not a folder" in err and time.perf_counter() - started < 10  # no walking was simulated
+
+
+def test_plot_every_0_means_no_figures(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    assert train.main(["--epochs", "2", "--eval-every", "1", "--plot-every", "0", "--logdir", str(tmp_path / "run"),
+                       "--no-progress"]) == 0
+    events = EventAccumulator(str(tmp_path / "run"))
+    events.Reload()
+    assert events.Tags()["images"] == [] and len(events.Scalars("error/train")) == 2
+
+
+def test_summary_json_is_standard_json(tmp_path):
+    """A run that diverges before its first evaluation has no final error: null, not NaN."""
+    assert train.main(["--epochs", "20", "--eval-every", "20", "--lr", "1e308", "--divergence-factor", "2",
+                       "--logdir", str(tmp_path / "run"), "--no-progress"]) == 0
+
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text(), parse_constant=refuse)
+    assert summary["diverged"] is True and summary["final_train_error"] is None
+
+
+def test_walk_py_draws_at_most_8_walkers(tmp_path, capsys):
+    assert walk.drawn_walkers(1000) == [0, 143, 285, 428, 571, 714, 856, 999]
+    assert walk.drawn_walkers(3) == [0, 1, 2]
+    u0 = ",".join(f"{4 + 0.1 * k:g}" for k in range(9))
+    assert walk.main(["--controller", "cpg", "--u0", u0, "--seconds", "0.05", "--out", str(tmp_path / "walk"),
+                      "--no-progress"]) == 0
+    assert "the pictures show 8 of the 9 walkers: u0 = 4, 4.1, 4.2, 4.3, 4.5, 4.6, 4.7, 4.8" in capsys.readouterr().out
+    assert len(json.loads((tmp_path / "walk" / "summary.json").read_text())["walkers"]) == 9
 
 
 def test_walk_py_refuses_a_figure8_network_and_a_corrupt_file(tmp_path, capsys, monkeypatch):

@@ -1,6 +1,7 @@
 """A run killed with SIGKILL and resumed ends bitwise identical to an uninterrupted one."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -76,3 +77,203 @@ def test_resume_with_other_flags_is_refused(tmp_path, change, message):
     assert train("--logdir", str(logdir), "--epochs", "20").wait() == 0
     result = train("--logdir", str(logdir), "--epochs", "20", "--resume", *change)
     assert result.wait() == 2 and message in result.stderr.read()
+
+
+# In-process cases: train.main(argv) with a Ctrl-C injected at a chosen epoch.
+sys.path.insert(0, str(ROOT))
+import train as train_py  # noqa: E402
+from leakyrnn import training  # noqa: E402
+from leakyrnn.checkpoint import FolderLock  # noqa: E402
+
+QUICK = ["--epochs", "40", "--eval-every", "10", "--checkpoint-every", "20", "--plot-every", "0", "--lr", "0.3",
+         "--no-progress"]
+
+
+def interrupt_at(monkeypatch, epoch: int):
+    """Ctrl-C as the population is about to take the step of epoch ``epoch`` (1-based), once."""
+    step, calls = training.Population.step, {"n": 0}
+
+    def stepping(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == epoch:
+            monkeypatch.setattr(training.Population, "step", step)
+            raise KeyboardInterrupt
+        return step(self, *args, **kwargs)
+    monkeypatch.setattr(training.Population, "step", stepping)
+
+
+def main(argv, capsys):
+    status = train_py.main(argv)
+    return status, capsys.readouterr().err
+
+
+def steps(logdir: Path, tag="error/train") -> list[int]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(logdir))
+    events.Reload()
+    return [event.step for event in events.Scalars(tag)]
+
+
+def curve_epochs(logdir: Path) -> list[int]:
+    with (logdir / "curves.csv").open() as file:
+        return [int(row[0]) for row in list(csv.reader(file))[1:]]
+
+
+def test_ctrl_c_gives_one_line_and_resume_keeps_every_tensorboard_point(tmp_path, monkeypatch, capsys):
+    logdir = tmp_path / "run"
+    interrupt_at(monkeypatch, 31)  # after the checkpoint at 20 and the evaluation at 30
+    status, err = main([*QUICK, "--logdir", str(logdir)], capsys)
+    assert status == 130 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("train.py: interrupted at epoch 31; resume with: python train.py")
+    assert f"--logdir {logdir} --resume (continues from epoch 20)" in err
+    (logdir / "checkpoint.pt.x1y2.tmp").write_bytes(b"left by a crash during a checkpoint write")
+    assert main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)[0] == 0
+    assert not list(logdir.glob("*.tmp"))  # a stale temporary is removed
+    assert steps(logdir) == [10, 20, 30, 40]  # 20 kept (the checkpoint's epoch), 30 purged and logged again
+    assert curve_epochs(logdir) == [10, 20, 30, 40]
+
+
+def test_resuming_a_finished_run_or_grid_changes_nothing(tmp_path, capsys):
+    run, grid = tmp_path / "run", tmp_path / "grid"
+    assert main([*QUICK, "--logdir", str(run)], capsys)[0] == 0
+    # --population 1: two populations, the first finished long before the second
+    assert main([*QUICK, "--lr", "0.1,0.3", "--population", "1", "--logdir", str(grid)], capsys)[0] == 0
+    before = {path: path.read_bytes() for path in [run / "summary.json", *grid.glob("*/summary.json"),
+                                                   grid / "table.md"]}
+    assert main([*QUICK, "--logdir", str(run), "--resume"], capsys)[0] == 0
+    assert main([*QUICK, "--lr", "0.1,0.3", "--population", "1", "--logdir", str(grid), "--resume"], capsys)[0] == 0
+    for path, contents in before.items():
+        assert path.read_bytes() == contents, path
+    for summary in [run / "summary.json", *grid.glob("*/summary.json")]:
+        assert isinstance(json.loads(summary.read_text())["final_train_error"], float)
+    assert "—" not in (grid / "table.md").read_text()
+
+
+def test_a_single_run_stopped_before_its_first_checkpoint_starts_over(tmp_path, monkeypatch, capsys):
+    logdir = tmp_path / "run"
+    interrupt_at(monkeypatch, 15)
+    status, err = main([*QUICK, "--logdir", str(logdir)], capsys)
+    assert status == 130 and "(continues from epoch 0)" in err
+    status, err = main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)
+    assert status == 0 and err.strip() == (f"train.py: {logdir} has no checkpoint.pt (stopped before its first one); "
+                                           f"starting that run over from epoch 0")
+    assert steps(logdir) == [10, 20, 30, 40] and curve_epochs(logdir) == [10, 20, 30, 40]
+
+
+def test_a_grid_run_without_its_checkpoint_starts_over_alone(tmp_path, monkeypatch, capsys):
+    grid = tmp_path / "grid"
+    flags = [*QUICK, "--lr", "0.1,0.3", "--logdir", str(grid)]
+    interrupt_at(monkeypatch, 31)
+    assert main(flags, capsys)[0] == 130
+    kept, lost = grid / "gd_lr0.1_sigmoid_h30_seed0", grid / "gd_lr0.3_sigmoid_h30_seed0"
+    (lost / "checkpoint.pt").unlink()
+    status, err = main([*flags, "--resume"], capsys)
+    assert status == 0 and err.strip() == (f"train.py: {lost} has no checkpoint.pt (stopped before its first one); "
+                                           f"starting that run over from epoch 0")
+    for logdir in (kept, lost):  # no duplicated steps in either
+        assert steps(logdir) == [10, 20, 30, 40] and curve_epochs(logdir) == [10, 20, 30, 40]
+    alone = tmp_path / "alone"
+    assert main([*QUICK, "--lr", "0.3", "--logdir", str(alone)], capsys)[0] == 0
+    assert torch.equal(torch.load(lost / "checkpoint.pt", weights_only=True)["model"]["W"],
+                       torch.load(alone / "checkpoint.pt", weights_only=True)["model"]["W"])
+
+
+def test_a_second_writer_is_refused(tmp_path, capsys):
+    logdir = tmp_path / "run"
+    assert main([*QUICK, "--epochs", "20", "--logdir", str(logdir)], capsys)[0] == 0
+    lock = FolderLock(logdir)  # another train.py writing this run
+    try:
+        status, err = main([*QUICK, "--epochs", "20", "--logdir", str(logdir), "--resume"], capsys)
+        assert status == 2 and len(err.strip().splitlines()) == 1, err
+        assert f"train.py: error: {logdir} is being written by another process" in err
+    finally:
+        lock.release()
+    with pytest.raises(training.CheckpointError, match="already holds a run"):  # the library never overwrites
+        training.fit(train_py.TrainConfig.for_task(epochs=2), train_py.figure8_task(), logdir, progress=False)
+
+
+def test_close_values_get_their_own_folders(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    assert main(["--epochs", "2", "--lr", "0.1,0.1000001", "--logdir", str(grid), "--no-progress"], capsys)[0] == 0
+    assert sorted(p.name for p in grid.iterdir() if p.is_dir()) == ["gd_lr0.1000001_sigmoid_h30_seed0",
+                                                                     "gd_lr0.1_sigmoid_h30_seed0"]
+    table = (grid / "table.md").read_text()
+    assert "| lr=0.1 |" in table and "| lr=0.1000001 |" in table
+
+
+def test_long_lists_get_short_folder_names(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    values = [f"{0.001 * (k + 1):g}" for k in range(1000)]
+    name = train_py.grid_name({"lr": [float(v) for v in values]})
+    assert len(name.encode()) <= 120 and name.startswith("grid_lr0.001,0.002,")
+    assert name != train_py.grid_name({"lr": [float(v) for v in values[:-1]]})
+    config = train_py.TrainConfig.for_task(dropout="random:0.123456789", l1=0.123456789, l2=0.987654321,
+                                           clip_norm=1.23456789, grad_threshold=9.87654321, tau_init=1.23456789)
+    assert len(train_py.run_name(config).encode()) <= 120
+
+
+@pytest.mark.parametrize("lr, window, epochs, diverged", [
+    (10.0, 100, 300, True),     # stalls above its start: rule 3, stops after 100 epochs above
+    (0.3, 100, 300, False),     # above its start for at most 50 epochs (seeds 0-11), then learns
+    (1e308, 2000, 30, True),    # |W| beyond WEIGHT_LIMIT: rule 2
+])
+def test_the_divergence_rule(tmp_path, capsys, lr, window, epochs, diverged):
+    logdir = tmp_path / "run"
+    assert main(["--epochs", str(epochs), "--lr", str(lr), "--divergence-window", str(window), "--plot-every", "0",
+                 "--logdir", str(logdir), "--no-progress"], capsys)[0] == 0
+    summary = json.loads((logdir / "summary.json").read_text())
+    assert summary["diverged"] is diverged
+    if diverged and lr == 10.0:
+        assert summary["epochs_run"] == 110 and summary["best_train_epoch"] == 0  # the untrained weights are best
+
+
+def test_the_divergence_rule_at_the_end_of_a_run(tmp_path, capsys):
+    """Above its start for half the window when the run ends: diverged, though it ran to the end."""
+    logdir = tmp_path / "run"
+    assert main(["--epochs", "120", "--lr", "10", "--divergence-window", "200", "--plot-every", "0",
+                 "--logdir", str(logdir), "--no-progress"], capsys)[0] == 0
+    summary = json.loads((logdir / "summary.json").read_text())
+    assert summary["diverged"] is True and summary["epochs_run"] == 120
+
+
+def test_a_doctored_checkpoint_is_refused_in_one_line(tmp_path, capsys):
+    logdir = tmp_path / "run"
+    assert main([*QUICK, "--epochs", "20", "--logdir", str(logdir)], capsys)[0] == 0
+    original = torch.load(logdir / "checkpoint.pt", weights_only=True)
+    for change, message in (
+            (lambda c: c.pop("optimizer"), "is not a leakyrnn training checkpoint (no 'optimizer')"),
+            (lambda c: c.update(config=list(c["config"])), "its config is a list, not a dict"),
+            (lambda c: c["model"].update(W=torch.zeros(3, 3, dtype=torch.float64)), "does not fit this run"),
+            (lambda c: c.update(epoch="ten"), "does not fit this run"),
+    ):
+        doctored = {**original, "config": dict(original["config"]), "model": dict(original["model"])}
+        change(doctored)
+        torch.save(doctored, logdir / "checkpoint.pt")
+        status, err = main([*QUICK, "--epochs", "20", "--logdir", str(logdir), "--resume"], capsys)
+        assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+class _Payload:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return os.system, (f"touch {self.marker}",)
+
+
+def test_a_malicious_checkpoint_runs_nothing(tmp_path, capsys):
+    import walk
+
+    logdir, marker = tmp_path / "run", tmp_path / "pwned"
+    assert main([*QUICK, "--epochs", "20", "--logdir", str(logdir)], capsys)[0] == 0
+    payload = torch.load(logdir / "checkpoint.pt", weights_only=True)
+    payload["config"] = _Payload(marker)
+    torch.save(payload, logdir / "checkpoint.pt")
+    status, err = main([*QUICK, "--epochs", "20", "--logdir", str(logdir), "--resume"], capsys)
+    assert status == 2 and "is corrupt or not a leakyrnn checkpoint (UnpicklingError)" in err
+    assert walk.main(["--checkpoint", str(logdir / "checkpoint.pt"), "--out", str(tmp_path / "walk"),
+                      "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "is corrupt or not a leakyrnn checkpoint (UnpicklingError)" in err and len(err.strip().splitlines()) == 1
+    assert not marker.exists()

@@ -63,10 +63,10 @@ def test_default_logdir_is_named_from_the_flags():
     (["--dropout", "random:2"], "dropout must be 'none', 'groups' or 'random:P'"),
     (["--loss", "xent", "--activation", "relu"], "cross-entropy cost (3.13) needs output activations"),
 ])
-def test_bad_flags_get_one_line_and_exit_status_2(flags, message):
+def test_bad_flags_get_one_line_and_exit_status_2(flags, message, tmp_path):
     result = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags],
-                            capture_output=True, text=True, cwd=ROOT)
-    assert result.returncode == 2
+                            capture_output=True, text=True, cwd=tmp_path)
+    assert result.returncode == 2 and not (tmp_path / "runs").exists()  # no folder for a refused run
     assert message in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
 
