@@ -183,6 +183,28 @@ def test_walk_py_draws_at_most_8_walkers(tmp_path, capsys):
     assert len(json.loads((tmp_path / "walk" / "summary.json").read_text())["walkers"]) == 9
 
 
+def test_walk_py_refuses_a_doctored_checkpoint_and_an_out_that_is_a_file(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    original = torch.load(walk.BUNDLED_NETWORK, weights_only=True)
+    for change, message in (
+            (lambda c: c.pop("model"), "is not a leakyrnn training checkpoint (no 'model')"),
+            (lambda c: c.update(config=list(c["config"])), "its config is a list, not a dict"),
+            (lambda c: c["best_model"].update(W=torch.zeros(3, 3, dtype=torch.float64)),
+             "does not hold a 2-10-4 walking network (ValueError: its W does not fit its config's hidden size)"),
+            (lambda c: c["best_model"].pop("tau"), "does not hold a 2-10-4 walking network (RuntimeError"),
+            (lambda c: c["config"].pop("dt"), "does not hold a 2-10-4 walking network (KeyError"),
+    ):
+        doctored = {**original, "config": dict(original["config"]), "best_model": dict(original["best_model"])}
+        change(doctored)
+        torch.save(doctored, "doctored.pt")
+        status, err = run_tool(walk, ["--checkpoint", "doctored.pt", "--no-progress"], capsys)
+        assert one_line(status, err, message), err
+    Path("taken").write_text("a file")
+    status, err = run_tool(walk, ["--controller", "cpg", "--out", "taken", "--no-progress"], capsys)
+    assert one_line(status, err, "walk.py: error: cannot write taken: Not a directory"), err
+    assert not Path("runs").exists()
+
+
 def test_walk_py_refuses_a_figure8_network_and_a_corrupt_file(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert train.main(["--epochs", "2", "--logdir", "f8", "--no-progress"]) == 0
