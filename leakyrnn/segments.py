@@ -18,38 +18,39 @@ from __future__ import annotations
 
 import torch
 
-from .functional import _with_network_axis, adjoint_gradients, euler_states, trajectories
+from .engine import rates, tau_gradient
 
 
 class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
     """The Function of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` for K networks
     (weight (K, N, N), tau (K, N), inputs (T, K, B, n_input), y0 (K, B, N)), storing y only
-    every ``segment_length`` steps.  Returns outputs (T, K, B, N - output_start) and y(T)."""
+    every ``segment_length`` steps.  Returns outputs (T, K, B, N - output_start) and y(T).
+    Both passes run in the ``backend`` the caller picked (:func:`leakyrnn.engine.backend_for`)."""
 
     @staticmethod
-    def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold, output_start, segment_length):
+    def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold, output_start, segment_length,
+                backend):
         steps = inputs.shape[0]
-        a = dt / tau
+        a = rates(dt, tau)
         outputs = inputs.new_empty(steps, *y0.shape[:-1], y0.shape[-1] - output_start)
         starts = []  # y at the start of every segment
         y = y0
         for first in range(0, steps, segment_length):
             last = min(first + segment_length, steps)
             starts.append(y)
-            states = euler_states(weight, a, inputs[first:last], y, activation)
+            states = backend.states(weight, a, inputs[first:last], y, activation)
             outputs[first:last] = states[1:, ..., output_start:]
             y = states[-1].clone()
-        ctx.save_for_backward(weight, tau, inputs, torch.stack(starts))
+        ctx.save_for_backward(weight, tau, a, inputs, torch.stack(starts))
         ctx.dt, ctx.activation, ctx.grad_threshold = dt, activation, grad_threshold
-        ctx.output_start, ctx.segment_length = output_start, segment_length
+        ctx.output_start, ctx.segment_length, ctx.backend = output_start, segment_length, backend
         ctx.set_materialize_grads(False)
         return outputs, y
 
     @staticmethod
     def backward(ctx, grad_outputs, grad_final):
-        weight, tau, inputs, starts = ctx.saved_tensors
-        steps, length = inputs.shape[0], ctx.segment_length
-        a = ctx.dt / tau
+        weight, tau, a, inputs, starts = ctx.saved_tensors
+        steps, length, backend = inputs.shape[0], ctx.segment_length, ctx.backend
         grad_weight, grad_tau = torch.zeros_like(weight), torch.zeros_like(tau)
         grad_inputs = torch.empty_like(inputs)
         z = grad_final  # ∂L/∂y at the end of the segment, from the later segments
@@ -57,24 +58,10 @@ class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
             first = segment * length
             last = min(first + length, steps)
             segment_inputs = inputs[first:last]
-            states, pre_activations, saved, use_kernel = trajectories(
-                weight, a, segment_inputs, starts[segment], ctx.activation)
-            grads = adjoint_gradients(
-                weight, tau, segment_inputs, states, pre_activations, saved, use_kernel,
-                None if grad_outputs is None else grad_outputs[first:last], z, ctx.output_start,
-                ctx.dt, ctx.activation, ctx.grad_threshold, normalise_initial=segment == 0)
-            segment_weight, segment_tau, grad_inputs[first:last], z = grads
+            trajectory = backend.forward(weight, a, segment_inputs, starts[segment], ctx.activation)
+            segment_weight, segment_a, grad_inputs[first:last], z = backend.backward(
+                weight, a, segment_inputs, trajectory, None if grad_outputs is None else grad_outputs[first:last],
+                z, ctx.output_start, ctx.activation, ctx.grad_threshold, normalise_initial=segment == 0)
             grad_weight += segment_weight
-            grad_tau += segment_tau
-        return grad_weight, grad_tau, grad_inputs, z, None, None, None, None, None
-
-
-def segmented_leaky_integrator(weight, tau, inputs, y0, dt, activation, grad_threshold, output_start,
-                               segment_length):
-    """(outputs, final state) as :func:`~leakyrnn.functional.leaky_integrator` returns them, for one
-    network ((N, N) ...) or K, computed by :class:`SegmentedLeakyIntegratorBPTT`."""
-    single = weight.dim() == 2
-    weight, tau, inputs, y0 = _with_network_axis(weight, tau, inputs, y0)
-    outputs, final = SegmentedLeakyIntegratorBPTT.apply(weight, tau, inputs, y0, dt, activation,
-                                                        grad_threshold, output_start, segment_length)
-    return (outputs.squeeze(1), final.squeeze(0)) if single else (outputs, final)
+            grad_tau += tau_gradient(segment_a, ctx.dt, tau)
+        return grad_weight, grad_tau, grad_inputs, z, None, None, None, None, None, None

@@ -1,0 +1,37 @@
+"""The engine behind :class:`~leakyrnn.functional.LeakyIntegratorBPTT`: one backend interface, two backends.
+
+- :mod:`.backend` — the interface (states / forward → :class:`Trajectory` / backward),
+  a = dt/τ and ∂L/∂τ from ∂L/∂a;
+- :mod:`.torch_loops` — the loops as torch ops (any device or activation; differentiable);
+- :mod:`.kernel_loops` — the compiled loops of :mod:`leakyrnn.kernels`;
+- :mod:`.operators` — the compiled loops as custom operators ``torch.ops.leakyrnn.*``.
+
+:func:`backend_for` picks the backend once per call.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .. import kernels
+from . import operators  # noqa: F401  (registers torch.ops.leakyrnn.*)
+from .backend import Backend, Trajectory, rates, tau_gradient
+from .kernel_loops import KERNEL_LOOPS
+from .torch_loops import TORCH_LOOPS
+
+__all__ = ["Backend", "Trajectory", "rates", "tau_gradient", "backend_for", "KERNEL_LOOPS", "TORCH_LOOPS"]
+
+
+def backend_for(weight: torch.Tensor, activation) -> Backend:
+    """The compiled loops where they can run networks of this weight and activation
+    (:func:`leakyrnn.kernels.supports`), else the torch loops."""
+    takes = _kernels_take(weight.device.type, weight.dtype, tuple(weight.shape), activation.name,
+                          activation.scale)
+    return KERNEL_LOOPS if takes else TORCH_LOOPS
+
+
+@torch.compiler.assume_constant_result
+def _kernels_take(device, dtype, shape, name, scale) -> bool:
+    """:func:`leakyrnn.kernels.takes`, which torch.compile takes as a constant of the graph rather
+    than trace the kernels' switches and lazy compiler."""
+    return kernels.takes(device, dtype, shape, name, scale)

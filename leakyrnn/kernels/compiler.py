@@ -1,0 +1,110 @@
+"""Compiling the loops: numba, lazily, once per process (``cache=True`` keeps the machine code on disk).
+
+Nothing is compiled at import, and numba is not even imported: the first call compiles
+(a few seconds).  The helpers are compiled first and bound in every module of
+:mod:`leakyrnn.kernels` that holds them, so that the loops calling them as globals see
+the compiled versions.  Options: ``nogil`` (the loops run on several threads),
+``error_model="numpy"`` and fastmath's ``contract`` flag only (FMA; no reassociation,
+no assumptions about NaN or infinity).
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+
+from . import blas, elementwise, loss_loops, rnn_loops
+from .switches import lock, state
+
+# Helpers inlined into their callers (numba IR level), so that the arrays they take cost
+# no reference counting per call inside the time loops.
+_INLINE = ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_gemm")
+_HELPERS = ((elementwise, ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile")),
+            (blas, ("_gemm_args", "_gemm")),
+            (rnn_loops, rnn_loops.HELPERS))
+_LOOPS = ((rnn_loops, rnn_loops.LOOPS), (loss_loops, loss_loops.LOOPS))
+_OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+
+prange = range  # numba.prange once imported (for _probe)
+
+
+def available() -> bool:
+    """True when numba (with its BLAS) imports, i.e. the kernels can be compiled at all."""
+    return compiled_loops() is not None
+
+
+def compiled_loops():
+    """name → compiled loop, or None where numba or its BLAS is missing (compiled lazily, once)."""
+    compiled = state["compiled"]
+    if compiled is not None or state["import_failed"]:
+        return compiled
+    with lock:
+        if state["compiled"] is None and not state["import_failed"]:
+            try:
+                _compile()
+            except Exception:  # numba or scipy missing or broken: the torch loops take over
+                state["compiled"], state["import_failed"] = None, True
+    return state["compiled"]
+
+
+def _bind_everywhere(function, compiled) -> None:
+    """Put ``compiled`` in place of ``function`` in every module of the package that holds it."""
+    for name, module in list(sys.modules.items()):
+        if module is not None and (name == __package__ or name.startswith(__package__ + ".")):
+            for attribute, value in list(vars(module).items()):
+                if value is function:
+                    setattr(module, attribute, compiled)
+
+
+def _compile() -> None:
+    import numba
+
+    blas.bind()
+    for module in (rnn_loops, sys.modules[__name__]):
+        module.prange = numba.prange
+    for module, names in _HELPERS:
+        for name in names:
+            function = getattr(module, name)
+            if not isinstance(function, numba.core.registry.CPUDispatcher):
+                inline = {"inline": "always"} if name in _INLINE else {}
+                _bind_everywhere(function, numba.njit(**_OPTIONS, **inline)(function))
+    state["compiled"] = {name: numba.njit(**_OPTIONS)(getattr(module, name))
+                         for module, names in _LOOPS for name in names}
+
+
+def _probe(out):
+    for j in prange(out.shape[0]):
+        out[j] = j
+
+
+_parallel: dict = {}
+
+
+def parallel_loops():
+    """The batched RNN loops compiled with ``parallel=True``, splitting the networks over numba's
+    threads, or None where numba's threading layer is not safe to enter from several
+    threads at once (its "workqueue" layer, without OpenMP or TBB); compiled on first use."""
+    if "loops" not in _parallel:
+        with lock:
+            if "loops" not in _parallel:
+                import numba
+
+                numba.njit(parallel=True)(_probe)(np.zeros(2))  # picks numba's threading layer
+                loops = None
+                if numba.threading_layer() in ("omp", "tbb"):
+                    options = dict(_OPTIONS, parallel=True)
+                    loops = {name: numba.njit(**options)(_renamed(getattr(rnn_loops, name), name + "_parallel"))
+                             for name in rnn_loops.NETWORK_AXES}
+                _parallel["loops"] = loops
+    return _parallel["loops"]
+
+
+def _renamed(function, name: str):
+    """``function`` under another name: numba's on-disk cache tells functions apart by name
+    (and line), so the parallel compilation of a loop must not carry the serial one's."""
+    copy = types.FunctionType(function.__code__, function.__globals__, name, function.__defaults__,
+                              function.__closure__)
+    copy.__qualname__ = name
+    return copy
