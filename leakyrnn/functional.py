@@ -35,7 +35,8 @@ import torch
 
 from . import engine
 from .activations import Activation
-from .engine import TORCH_LOOPS, Trajectory, rates, tau_gradient
+from .engine import Trajectory, rates, tau_gradient
+from .engine.torch_loops import builds_graph, differentiable_gradients
 from .engine.torch_loops import adjoint_recursion, euler_forward  # noqa: F401  (tests use them from here)
 from .segments import SegmentedLeakyIntegratorBPTT
 
@@ -72,16 +73,13 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_outputs, grad_final, *_):
         weight, tau, inputs, y0, a, *trajectory = ctx.saved_tensors
-        arguments = (grad_outputs, grad_final, ctx.output_start, ctx.activation, ctx.grad_threshold)
-        if torch.is_grad_enabled() and any(t is not None and t.requires_grad
-                                           for t in (weight, tau, inputs, y0, grad_outputs, grad_final)):
-            # create_graph: the same adjoint, as torch ops on a trajectory recomputed with its graph
-            a = rates(ctx.dt, tau)
-            trajectory = TORCH_LOOPS.forward(weight, a, inputs, y0, ctx.activation)
-            grads = TORCH_LOOPS.backward(weight, a, inputs, trajectory, *arguments)
-        else:
-            grads = ctx.backend.backward(weight, a, inputs, Trajectory(*trajectory), *arguments)
-        grad_weight, grad_a, grad_inputs, grad_y0 = grads
+        if builds_graph(weight, tau, inputs, y0, grad_outputs, grad_final):
+            grads = differentiable_gradients(weight, tau, inputs, y0, ctx.dt, ctx.activation, grad_outputs,
+                                             grad_final, ctx.output_start, ctx.grad_threshold)
+            return *grads, None, None, None, None, None
+        grad_weight, grad_a, grad_inputs, grad_y0 = ctx.backend.backward(
+            weight, a, inputs, Trajectory(*trajectory), grad_outputs, grad_final, ctx.output_start,
+            ctx.activation, ctx.grad_threshold)
         return grad_weight, tau_gradient(grad_a, ctx.dt, tau), grad_inputs, grad_y0, None, None, None, None, None
 
 
@@ -147,7 +145,7 @@ def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_t
     elif segment_length is not None and segment_length < inputs.shape[0]:
         outputs, final = SegmentedLeakyIntegratorBPTT.apply(weight, tau, inputs, y0, dt, activation,
                                                             grad_threshold, output_start, segment_length,
-                                                            backend)
+                                                            backend)[:2]
     else:
         outputs, final = LeakyIntegratorBPTT.apply(weight, tau, inputs, y0, dt, activation, grad_threshold,
                                                    output_start, backend)[:2]

@@ -12,6 +12,9 @@ The gradients are those of the unsegmented Function to float64 round-off, with t
 error-gradient normalisation (4.9) too: a segment hands back z at its start *before*
 (4.9), because in the unbroken recursion that z(k) is normalised only after the
 earlier segment has added its own direct error e(k).
+
+A backward asked to build a graph (``create_graph=True``) computes the unsegmented
+gradients as differentiable torch ops instead (that pass keeps the whole trajectory).
 """
 
 from __future__ import annotations
@@ -19,49 +22,62 @@ from __future__ import annotations
 import torch
 
 from .engine import rates, tau_gradient
+from .engine.torch_loops import builds_graph, differentiable_gradients
 
 
 class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
     """The Function of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` for K networks
     (weight (K, N, N), tau (K, N), inputs (T, K, B, n_input), y0 (K, B, N)), storing y only
-    every ``segment_length`` steps.  Returns outputs (T, K, B, N - output_start) and y(T).
-    Both passes run in the ``backend`` the caller picked (:func:`leakyrnn.engine.backend_for`)."""
+    every ``segment_length`` steps (two segments at least).  Returns outputs
+    (T, K, B, N - output_start) and y(T), then (not differentiable) a = dt/τ and y at the
+    start of every segment after the first.  Both passes run in
+    the ``backend`` the caller picked (:func:`leakyrnn.engine.backend_for`)."""
+
+    generate_vmap_rule = True
 
     @staticmethod
-    def forward(ctx, weight, tau, inputs, y0, dt, activation, grad_threshold, output_start, segment_length,
-                backend):
-        steps = inputs.shape[0]
+    def forward(weight, tau, inputs, y0, dt, activation, grad_threshold, output_start, segment_length, backend):
         a = rates(dt, tau)
-        outputs = inputs.new_empty(steps, *y0.shape[:-1], y0.shape[-1] - output_start)
-        starts = []  # y at the start of every segment
+        outputs, starts = [], []  # the outputs and y at the start of every segment
         y = y0
-        for first in range(0, steps, segment_length):
-            last = min(first + segment_length, steps)
+        for first in range(0, inputs.shape[0], segment_length):
             starts.append(y)
-            states = backend.states(weight, a, inputs[first:last], y, activation)
-            outputs[first:last] = states[1:, ..., output_start:]
+            states = backend.states(weight, a, inputs[first:first + segment_length], y, activation)
+            outputs.append(states[1:, ..., output_start:].clone())  # no segment's whole trajectory stays alive
             y = states[-1].clone()
-        ctx.save_for_backward(weight, tau, a, inputs, torch.stack(starts))
-        ctx.dt, ctx.activation, ctx.grad_threshold = dt, activation, grad_threshold
-        ctx.output_start, ctx.segment_length, ctx.backend = output_start, segment_length, backend
-        ctx.set_materialize_grads(False)
-        return outputs, y
+        return torch.cat(outputs), y, a, torch.stack(starts[1:])  # starts[0] is y0, an input
 
     @staticmethod
-    def backward(ctx, grad_outputs, grad_final):
-        weight, tau, a, inputs, starts = ctx.saved_tensors
-        steps, length, backend = inputs.shape[0], ctx.segment_length, ctx.backend
-        grad_weight, grad_tau = torch.zeros_like(weight), torch.zeros_like(tau)
-        grad_inputs = torch.empty_like(inputs)
+    def setup_context(ctx, inputs, output):
+        weight, tau, inputs, y0, ctx.dt, ctx.activation, ctx.grad_threshold, ctx.output_start, \
+            ctx.segment_length, ctx.backend = inputs
+        ctx.mark_non_differentiable(*output[2:])
+        ctx.save_for_backward(weight, tau, inputs, y0, *output[2:])
+        ctx.set_materialize_grads(False)
+
+    @staticmethod
+    def backward(ctx, grad_outputs, grad_final, *_):
+        weight, tau, inputs, y0, a, later_starts = ctx.saved_tensors
+        unused = (None,) * 6
+        if builds_graph(weight, tau, inputs, y0, grad_outputs, grad_final):  # the unsegmented gradients
+            grads = differentiable_gradients(weight, tau, inputs, y0, ctx.dt, ctx.activation, grad_outputs,
+                                             grad_final, ctx.output_start, ctx.grad_threshold)
+            return *grads, *unused
+        length, backend = ctx.segment_length, ctx.backend
+        grad_weight = grad_tau = None
+        grad_inputs = []  # the segments' ∂L/∂I, last segment first
         z = grad_final  # ∂L/∂y at the end of the segment, from the later segments
-        for segment in range(len(starts) - 1, -1, -1):
+        for segment in range(len(later_starts), -1, -1):
             first = segment * length
-            last = min(first + length, steps)
-            segment_inputs = inputs[first:last]
-            trajectory = backend.forward(weight, a, segment_inputs, starts[segment], ctx.activation)
-            segment_weight, segment_a, grad_inputs[first:last], z = backend.backward(
-                weight, a, segment_inputs, trajectory, None if grad_outputs is None else grad_outputs[first:last],
-                z, ctx.output_start, ctx.activation, ctx.grad_threshold, normalise_initial=segment == 0)
-            grad_weight += segment_weight
-            grad_tau += tau_gradient(segment_a, ctx.dt, tau)
-        return grad_weight, grad_tau, grad_inputs, z, None, None, None, None, None, None
+            segment_inputs = inputs[first:first + length]
+            start = later_starts[segment - 1] if segment else y0
+            trajectory = backend.forward(weight, a, segment_inputs, start, ctx.activation)
+            segment_weight, segment_a, segment_grad_inputs, z = backend.backward(
+                weight, a, segment_inputs, trajectory,
+                None if grad_outputs is None else grad_outputs[first:first + length], z, ctx.output_start,
+                ctx.activation, ctx.grad_threshold, normalise_initial=segment == 0)
+            segment_tau = tau_gradient(segment_a, ctx.dt, tau)
+            grad_weight = segment_weight if grad_weight is None else grad_weight + segment_weight
+            grad_tau = segment_tau if grad_tau is None else grad_tau + segment_tau
+            grad_inputs.append(segment_grad_inputs)
+        return grad_weight, grad_tau, torch.cat(grad_inputs[::-1]), z, *unused

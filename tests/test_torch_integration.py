@@ -152,12 +152,14 @@ def _reference_loss(weight, tau, inputs, y0, activation, threshold=None):
     return leaky_integrator_autograd(weight, tau, inputs, y0, DT, activation, threshold).square().sum()
 
 
-def test_func_grad_matches_plain_autograd(kernel):
+@pytest.mark.parametrize("segment_length", [None, 4], ids=["whole", "segments"])
+def test_func_grad_matches_plain_autograd(kernel, segment_length):
     weight, tau, inputs, y0 = _problem()
     activation = get_activation("sigmoid")
 
     def loss(weight, tau, inputs, y0):
-        return leaky_integrator(weight, tau, inputs, y0, DT, activation).square().sum()
+        return leaky_integrator(weight, tau, inputs, y0, DT, activation,
+                                segment_length=segment_length).square().sum()
 
     ours = torch.func.grad(loss, argnums=(0, 1, 2, 3))(weight, tau, inputs, y0)
     theirs = torch.func.grad(_reference_loss, argnums=(0, 1, 2, 3))(weight, tau, inputs, y0, activation)
@@ -165,13 +167,15 @@ def test_func_grad_matches_plain_autograd(kernel):
         torch.testing.assert_close(actual, expected, rtol=1e-12, atol=1e-14)
 
 
-def test_vmap_over_input_sequences_equals_one_call_each(kernel):
+@pytest.mark.parametrize("segment_length", [None, 4], ids=["whole", "segments"])
+def test_vmap_over_input_sequences_equals_one_call_each(kernel, segment_length):
     weight, tau, _, y0 = _problem()
     sequences = torch.randn(4, 6, 3, 2, dtype=DOUBLE, generator=torch.Generator().manual_seed(7))
     activation = get_activation("relu")
 
     def run(inputs):
-        return leaky_integrator(weight, tau, inputs, y0, DT, activation, output_start=2)
+        return leaky_integrator(weight, tau, inputs, y0, DT, activation, output_start=2,
+                                segment_length=segment_length)
 
     def loss(weight, inputs):
         return run(inputs).square().sum()
@@ -196,8 +200,9 @@ def test_jacrev_matches_plain_autograd(kernel):
 
 
 @pytest.mark.parametrize("threshold", [None, 0.05], ids=["no threshold", "threshold active"])
-@pytest.mark.parametrize("count", [None, 2], ids=["one network", "K=2"])
-def test_gradgradcheck(kernel, threshold, count):
+@pytest.mark.parametrize("count,segment_length", [(None, None), (2, None), (None, 3)],
+                         ids=["one network", "K=2", "segments"])
+def test_gradgradcheck(kernel, threshold, count, segment_length):
     """The backward is differentiable (create_graph=True): gradients of gradients by finite differences.
 
     With the threshold active the first derivative is the normalised one (4.9), and that is
@@ -207,7 +212,7 @@ def test_gradgradcheck(kernel, threshold, count):
 
     def run(weight, tau, inputs, y0):
         return leaky_integrator(weight, tau, inputs, y0, DT, activation, threshold, output_start=2,
-                                return_final=True)
+                                return_final=True, segment_length=segment_length)
 
     assert torch.autograd.gradgradcheck(run, leaves)
 

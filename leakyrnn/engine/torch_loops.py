@@ -27,7 +27,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .backend import Trajectory
+from .backend import Trajectory, rates, tau_gradient
 
 
 def _normalised(z: torch.Tensor, threshold: float) -> torch.Tensor:
@@ -115,3 +115,20 @@ class TorchLoops:
 
 
 TORCH_LOOPS = TorchLoops()
+
+
+def builds_graph(*tensors) -> bool:
+    """Whether a backward is asked to build a graph of its own (``create_graph=True`` with any of
+    ``tensors`` requiring grad): then it must run as :func:`differentiable_gradients`."""
+    return torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in tensors)
+
+
+def differentiable_gradients(weight, tau, inputs, y0, dt, activation, grad_outputs, grad_final, output_start,
+                             threshold):
+    """(∂L/∂W, ∂L/∂τ, ∂L/∂I, ∂L/∂y(0)) as differentiable torch ops: the trajectory recomputed with its
+    graph, then the same adjoint, so that autograd can take higher derivatives."""
+    a = rates(dt, tau)
+    trajectory = TORCH_LOOPS.forward(weight, a, inputs, y0, activation)
+    grad_weight, grad_a, grad_inputs, grad_y0 = TORCH_LOOPS.backward(
+        weight, a, inputs, trajectory, grad_outputs, grad_final, output_start, activation, threshold)
+    return grad_weight, tau_gradient(grad_a, dt, tau), grad_inputs, grad_y0
