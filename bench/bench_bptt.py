@@ -7,6 +7,8 @@ backward):
 - leakyrnn with the torch loops          (LeakyRNN, kernels switched off), float64
 - leakyrnn with the compiled kernels     (LeakyRNN), float64
 - leaky_integrator() with the kernels    (the functional call, without LeakyRNN's bookkeeping)
+- the same with the kernels dispatched as the custom operators torch.ops.leakyrnn.* (what
+  torch.compile, export and torch.func run; eager calls skip the dispatcher)
 - torch.nn.RNN of the same size          (hidden_size = N, input_size = n_input, tanh), float32 and float64
 
 at the figure-8 size (3 in, 30 hidden, 2 out: N = 35, B = 8, T = 640) and the biped size
@@ -41,6 +43,7 @@ import torch
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from leakyrnn import LeakyRNN, kernels, leaky_integrator  # noqa: E402
+from leakyrnn.engine import kernel_loops  # noqa: E402
 from leakyrnn.reference import leaky_integrator_autograd  # noqa: E402
 
 SIZES = [  # name, n_input, n_hidden, n_output, batch, steps, dt
@@ -94,6 +97,13 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
                                       net.activation, output_start=outputs.start)
         _mse(prediction, targets).backward()
 
+    def through_operators():  # the same call, with the compiled loops dispatched as torch.ops.leakyrnn.*
+        direct, kernel_loops.direct = kernel_loops.direct, lambda *tensors: False
+        try:
+            functional_kernel()
+        finally:
+            kernel_loops.direct = direct
+
     def autograd():
         net.zero_grad(set_to_none=True)
         y0 = net.initial_state(batch)
@@ -116,6 +126,7 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
         "leakyrnn, torch loop, f64": torch_loop,
         "leakyrnn, kernel, f64": kernel,
         "leaky_integrator(), kernel, f64": functional_kernel,
+        "  the same through torch.ops, f64": through_operators,
         "torch.nn.RNN, f32": rnn_variant(torch.float32),
         "torch.nn.RNN, f64": rnn_variant(torch.float64),
     }
@@ -186,6 +197,7 @@ def cpu_section(args):
         if not kernels.supports(torch.zeros(1, 1, dtype=torch.float64), LeakyRNN(1, 1, 1, dt=1).activation):
             variants.pop(reference)
             variants.pop("leaky_integrator(), kernel, f64")
+            variants.pop("  the same through torch.ops, f64")
         start = time.perf_counter()
         times = measure(variants, args.repeats)
         elapsed = time.perf_counter() - start

@@ -29,6 +29,7 @@ torch.func, torch.compile (fullgraph), torch.export and torch.jit.trace see ever
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import torch
@@ -81,6 +82,11 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
             weight, a, inputs, Trajectory(*trajectory), grad_outputs, grad_final, ctx.output_start,
             ctx.activation, ctx.grad_threshold)
         return grad_weight, tau_gradient(grad_a, ctx.dt, tau), grad_inputs, grad_y0, None, None, None, None, None
+
+
+# Function.apply binds the arguments to forward's signature on every call (setup_context style);
+# inspect.signature takes its fast path when the signature is already there (~0.1 ms a call saved).
+LeakyIntegratorBPTT.forward.__signature__ = inspect.signature(LeakyIntegratorBPTT.forward)
 
 
 def _with_network_axis(weight, tau, inputs, y0):

@@ -19,6 +19,8 @@ gradients as differentiable torch ops instead (that pass keeps the whole traject
 
 from __future__ import annotations
 
+import inspect
+
 import torch
 
 from .engine import rates, tau_gradient
@@ -81,3 +83,6 @@ class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
             grad_tau = segment_tau if grad_tau is None else grad_tau + segment_tau
             grad_inputs.append(segment_grad_inputs)
         return grad_weight, grad_tau, torch.cat(grad_inputs[::-1]), z, *unused
+
+
+SegmentedLeakyIntegratorBPTT.forward.__signature__ = inspect.signature(SegmentedLeakyIntegratorBPTT.forward)  # see functional
