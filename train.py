@@ -3,6 +3,7 @@
     python train.py                                   # the thesis's figure-8 baseline: gradient descent, c = 1
     python train.py --epochs 20000 --optimizer momentum --momentum 0,0.1,0.4,0.5,0.9
     python train.py --lr 0.1,0.3,1,3,10               # a grid: one run each, one folder, one report
+    python train.py --study list                      # the thesis's figures and tables as presets (--study NAME)
     tensorboard --logdir runs                         # overlay every run's curves
 
 Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
@@ -28,6 +29,7 @@ from leakyrnn.checkpoint import CheckpointError
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
 from leakyrnn.distributed import Sweep
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
+from leakyrnn.studies import run_study, split_study
 from biped.task import biped_task
 from leakyrnn.tasks import figure8_task
 from leakyrnn.training import LOSSES, OPTIMIZERS, TrainConfig, fit, fit_population, parse_dropout
@@ -40,19 +42,25 @@ def build_task(config: TrainConfig):
     """The task's training and test sets; the biped's data is recorded once, then cached."""
     if config.task == "figure8":
         return figure8_task(config.dt)
+    if config.task == "figure8_single":  # Figure 3.6: train on θ = 0 alone, test on θ = π/8
+        return figure8_task(config.dt, count=1)
     if abs(BIPED_DT - config.dt) > 1e-12:
         raise ValueError(f"the biped's data is sampled at dt = {BIPED_DT:g} s; --dt {config.dt:g} does not match")
     return biped_task(config.seconds, sample_hz=1 / BIPED_DT)
 
 
-TASKS = ("figure8", "biped")
+TASKS = ("figure8", "figure8_single", "biped")
+# Tables 4.1-4.5 were trained on 5 s of walking: their c = 0.001 runs, which stay at the error of the best
+# constant posture, score 1.22 / 1.28 (training / test); that constant scores 1.18 / 1.24 on 5 s of our data
+# and 2.28 / 2.39 on 10 s (docs/reproduction.md, "The chapter-4 mismatch").
+CHAPTER4_SECONDS = 5.0
 # The thesis's settings for each task: the figure 8 of chapter 3, the biped of chapter 4.
 # The figure 8's τ floor is dt (= 1): with the library's 0.05 (the biped's floor, where
 # dt/τ_min = 0.2) a neuron can reach dt/τ = 20 and the Euler step (2.14) blows up; at
 # c = 1 that stalled 3 of 4 seeds at E ≈ 5.7, while with τ_min = dt all 4 learn.
-TASK_DEFAULTS = {"figure8": {"tau_min": 1.0},
+TASK_DEFAULTS = {"figure8": {"tau_min": 1.0}, "figure8_single": {"tau_min": 1.0},
                  "biped": {"dt": BIPED_DT, "hidden": 10, "activation": "relu", "lr": 0.01,
-                           "grad_threshold": 10.0, "plot_every": 5000}}
+                           "grad_threshold": 10.0, "plot_every": 5000, "seconds": CHAPTER4_SECONDS}}
 
 
 def dropout(text: str):
@@ -102,8 +110,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                             metavar="LIST", help=f"{HELP.get(name, '')} (default {default})")
     parser.add_argument("--dt", type=positive_float, default=None,
                         help="Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
-    parser.add_argument("--seconds", type=positive_float, default=defaults.seconds,
-                        help="biped: seconds of walking in each training pattern (100 samples a second)")
+    parser.add_argument("--seconds", type=positive_float, default=None,
+                        help="biped: seconds of walking in each training pattern (100 samples a second; "
+                             f"default {TASK_DEFAULTS['biped']['seconds']:g}, Tables 4.1-4.5)")
     parser.add_argument("--tau-init", type=positive_float, default=defaults.tau_init)
     parser.add_argument("--init-range", type=positive_float, default=defaults.init_range,
                         help="initial W uniform in ±this")
@@ -128,6 +137,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                              "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
                              "shared among torchrun's ranks on the machine)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--study", metavar="NAME",
+                        help="run the thesis's grid for a figure or table (leakyrnn/studies.py) into "
+                             "--logdir (default runs/studies/NAME); other flags override it; 'list' lists them")
     args = parser.parse_args(argv)
     if args.resume and args.logdir is None:
         parser.error("--resume needs --logdir, the directory of the run to continue")
@@ -146,7 +158,7 @@ def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]
     varied = {name: values for name, values in given.items() if len(values) > 1}
     shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
               if hasattr(args, f.name) and f.name not in GRID_FLAGS}
-    for name in ("dt", "plot_every"):
+    for name in ("dt", "plot_every", "seconds"):
         if shared[name] is None:
             shared[name] = task_defaults.get(name, getattr(TrainConfig, name))
     config = TrainConfig(**{**task_defaults, **shared, **single})
@@ -193,6 +205,13 @@ def default_threads() -> int:
 
 
 def main(argv=None) -> int:
+    study, argv = split_study(sys.argv[1:] if argv is None else list(argv))
+    if study is not None:
+        try:
+            return run_study(study, argv, main)
+        except ValueError as error:
+            print(f"train.py: error: {error}", file=sys.stderr)
+            return 2
     args = parse_args(argv)
     kernels.set_num_threads(args.threads)
     try:

@@ -30,11 +30,14 @@ def figure8_patterns(thetas: torch.Tensor, dt: float = 1.0) -> tuple[torch.Tenso
     return inputs.contiguous(), targets
 
 
-def figure8_task(dt: float = 1.0) -> SequenceTask:
-    """The 8 training and 8 test figure-8 patterns, float64."""
+def figure8_task(dt: float = 1.0, count: int = 8) -> SequenceTask:
+    """The first ``count`` of the 8 training and 8 test figure-8 patterns, float64 (Figure 3.6 trains
+    on one: θ = 0, tested on θ = π/8)."""
     if not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a finite positive number, got {dt}")
-    n = torch.arange(8, dtype=torch.float64)
+    if count not in range(1, 9):
+        raise ValueError(f"count must be 1 to 8 patterns, got {count!r}")
+    n = torch.arange(count, dtype=torch.float64)
     train_thetas, test_thetas = n * math.pi / 4, n * math.pi / 4 + math.pi / 8
     train_inputs, train_targets = figure8_patterns(train_thetas, dt)
     test_inputs, test_targets = figure8_patterns(test_thetas, dt)
@@ -42,6 +45,6 @@ def figure8_task(dt: float = 1.0) -> SequenceTask:
         name="figure8", dt=dt,
         train_inputs=train_inputs, train_targets=train_targets,
         test_inputs=test_inputs, test_targets=test_targets,
-        train_labels=tuple(f"theta={k}pi/4" for k in range(8)),
-        test_labels=tuple(f"theta={2 * k + 1}pi/8" for k in range(8)),
+        train_labels=tuple(f"theta={k}pi/4" for k in range(count)),
+        test_labels=tuple(f"theta={2 * k + 1}pi/8" for k in range(count)),
         output_names=("x", "y"))
