@@ -99,4 +99,12 @@ def test_a_study_runs_every_part_into_its_folder(tmp_path):
     assert train.main(["--study", "fig3.6", "--epochs", "4", "--seed", "0", "--eval-every", "2",
                        "--plot-every", "4", "--no-progress", "--logdir", str(logdir)]) == 0
     assert len(list((logdir / "dbd").glob("*/summary.json"))) == 4
-    assert len(list((logdir / "baseline").glob("*/summary.json"))) == 1
+    assert (logdir / "baseline" / "summary.json").exists()  # one run, not a grid: the part folder is the run
+
+
+def test_the_chapter_4_default_is_five_seconds_of_walking_and_ten_stays_a_flag():
+    config, _ = train.base_config(train.parse_args(["--task", "biped"]))
+    assert (config.seconds, config.dt, config.hidden, config.tau_min) == (5.0, 0.01, 10, 0.05)
+    assert "seconds" not in train.run_name(config)
+    config, _ = train.base_config(train.parse_args(["--task", "biped", "--seconds", "10"]))
+    assert config.seconds == 10.0 and "seconds10" in train.run_name(config)

@@ -1,0 +1,70 @@
+"""The report generator on a tiny study: sections, pictures, tables, verdicts, and the thesis's tables."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import train  # noqa: E402
+from leakyrnn import report  # noqa: E402
+from leakyrnn.studies import STUDIES  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def runs_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("studies")
+    assert train.main(["--study", "fig3.3", "--epochs", "6", "--seed", "0,1", "--eval-every", "2",
+                       "--plot-every", "6", "--no-progress", "--logdir", str(root / "fig3.3")]) == 0
+    return root
+
+
+def test_a_tiny_study_gets_its_picture_table_claim_and_verdict(runs_dir, tmp_path):
+    out = tmp_path / "docs" / "reproduction.md"
+    assert report.main([str(runs_dir), "--out", str(out)]) == 0
+    text = out.read_text()
+    section = text.split("## Figure 3.3")[1].split("\n## ")[0]
+    assert (tmp_path / "docs" / "reproduction" / "fig3.3-lr.png").stat().st_size > 1000
+    assert "](reproduction/fig3.3-lr.png)" in section
+    assert "the best learning constant for this configuration is c = 1" in section  # the thesis, quoted
+    assert "--epochs 6 --seed 0,1" in section  # the reduced cost is stated
+    rows = [line for line in section.splitlines() if line.startswith("| lr=")]
+    assert [row.split(" | ")[0] for row in rows] == ["| lr=0.1", "| lr=0.3", "| lr=1", "| lr=3", "| lr=10"]
+    assert all(" | 2 | " in row and " ± " in row for row in rows)  # two seeds: mean ± spread
+    verdicts = [line for line in section.splitlines() if line.startswith("- **")]
+    assert len(verdicts) == 3 and all(v.startswith(("- **agrees**", "- **differs**")) for v in verdicts)
+
+
+def test_studies_without_folders_are_listed_as_not_run_with_their_cost(runs_dir, tmp_path):
+    text = report.build(runs_dir, tmp_path / "r.md")
+    for name, study in STUDIES.items():
+        if name != "fig3.3":
+            section = text.split(f"— `{name}`")[1].split("\n## ")[0]
+            assert "**Not run**" in section and f"{study.runs()} runs × {study.epochs} epochs" in section
+
+
+def test_the_mean_and_spread_are_over_the_seeds_and_null_reads_as_no_value(runs_dir):
+    groups = report.group_runs(report.read_runs(runs_dir / "fig3.3" / "lr"))
+    assert [g.label for g in groups] == ["lr=0.1", "lr=0.3", "lr=1", "lr=3", "lr=10"]
+    group = groups[2]
+    finals = [run.summary["final_train_error"] for run in group.runs]
+    assert group.mean("final_train_error") == pytest.approx(sum(finals) / 2)
+    group.runs[0].summary["final_train_error"] = None  # summary.json writing null for a NaN
+    assert group.mean("final_train_error") == pytest.approx(finals[1])
+    assert report._number(json.loads('{"x": NaN}')["x"]) != report._number(1.0)
+
+
+def test_the_thesis_tables_stand_beside_ours():
+    activation, epochs, rows = report.THESIS_TABLES["Table 4.3"]
+    assert (activation, epochs) == ("relu", 1_000_000)
+    assert rows["inf"][0.01] == (0.256, 0.287, True) and rows["10"][0.01] == (0.376, 0.480, False)
+    assert report.THESIS_TABLES["Table 4.5"][2]["10"][1.0] == (1.659, 1.914, False)
+    table = report.thesis_table("Table 4.2", [])
+    assert "| ∞ | 1.245 / 1.306 | not run |" in table and "0.403 / 0.466" in table
+
+
+def test_a_missing_folder_is_one_line_and_status_2(tmp_path, capsys):
+    assert report.main([str(tmp_path / "nowhere")]) == 2
+    assert "is not a folder of study runs" in capsys.readouterr().err
