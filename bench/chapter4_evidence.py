@@ -67,7 +67,9 @@ def curvature_text() -> str:
             "makes c = 0.1 and 1 train, but then the thesis's c = 0.001 would cover in 1M epochs (a "
             "gradient flow of 0.001 × 1M × 0.02 = 20) the ground our unscaled c = 0.01 covers in 2000 "
             "epochs: 1.70 (rectifier, first table below), not the 1.22-1.25 of the thesis. "
-            "No single scale reproduces both; the cause stays open (candidates the evidence has not "
+            "No single scale reproduces both. The "
+            "normalisation (4.9) never acted in any of these grids (threshold rows bit-identical to ∞, "
+            "even at 0.025 in scaled units): ‖z(k)‖ stays near 0.3-0.4 per step. The cause stays open (candidates the evidence has not "
             "ruled out: the input scale, a per-neuron-over-time norm in (4.9)).")
 
 

@@ -408,7 +408,11 @@ def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Pat
     missing = [part for part in parts if part not in ran]
     if missing:
         lines += [f"Parts not run: {', '.join(missing)}.", ""]
-    lines += ["Verdict:", "", *(verdict(study, ran) or ["- see the tables above"]), ""]
+    lines += ["Verdict:", "", *(verdict(study, ran) or ["- see the tables above"])]
+    if max(epochs) < study.epochs:
+        lines += [f"- these verdicts judge {max(epochs)} of the thesis's {study.epochs} epochs (reduced cost): "
+                  "where they differ, the shorter training is the first reason to suspect"]
+    lines.append("")
     return "\n".join(lines)
 
 
