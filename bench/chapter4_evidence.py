@@ -86,6 +86,12 @@ def main(root: Path) -> str:
     for probe in sorted(root.glob("probe*.md")):
         parts += [f"### Probe `{probe.name}` (`python bench/chapter4_probe.py`, seed 0, the initial network)", "",
                   probe.read_text().strip(), ""]
+        if "input" in probe.name:
+            parts += ["Inputs scaled (`--input-scale`): power iteration finds the eigenvalue of largest "
+                      "magnitude; a negative one means every positive curvature is smaller than its "
+                      "magnitude, so c = 1 is stable at the start. Scaling the inputs is the one candidate "
+                      "measured here that removes the curvature bound; it was not trained for lack of time "
+                      "(it needs an input-scale option in biped/task.py).", ""]
     for title, command, folder in EXPERIMENTS:
         groups = group_runs(read_runs(root / folder))
         if groups:
