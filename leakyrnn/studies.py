@@ -23,7 +23,8 @@ CHAPTER3_EPOCHS = 20000
 CHAPTER3_NOTE = ("The thesis gives no epoch count for its chapter-3 figures; 20 000 epochs (SPEC §2's "
                  "reference run) were chosen. Seeds 0-3 (the thesis ran one network); the initial W is "
                  "uniform in ±0.1 (SPEC §2), τ starts at 1, and the figure 8 floors τ at dt = 1 (SPEC §7).")
-# One run-epoch of each network here, in a population (2 cores, shared): what `--study list` estimates from.
+# Assumed cost of one run-epoch on an idle core, in a population (not measured on a quiet machine: under
+# the load of six sessions both the figure 8 and the biped measured about 15 ms): `--study list` estimates from it.
 MS_PER_RUN_EPOCH = {"figure8": 0.35, "figure8_single": 0.1, "biped": 1.0}
 
 
@@ -163,7 +164,7 @@ def listing() -> str:
     for study in STUDIES.values():
         lines.append(f"{study.name:<14}{study.source:<16}{study.epochs:>10}{study.runs():>6}"
                      f"{_duration(study.estimated_seconds()):>11}  {study.varied}")
-    lines.append("est. time: one core of this machine, from the measured cost per run-epoch "
+    lines.append("est. time: one idle core, from an assumed cost per run-epoch "
                  f"({', '.join(f'{task} {ms:g} ms' for task, ms in MS_PER_RUN_EPOCH.items())}); "
                  "--epochs/--seed override the preset")
     return "\n".join(lines)
