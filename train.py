@@ -3,6 +3,7 @@
     python train.py                                   # the thesis's figure-8 baseline: gradient descent, c = 1
     python train.py --epochs 20000 --optimizer momentum --momentum 0,0.1,0.4,0.5,0.9
     python train.py --lr 0.1,0.3,1,3,10               # a grid: one run each, one folder, one report
+    python train.py --study list                      # the thesis's figures and tables as presets (--study NAME)
     tensorboard --logdir runs                         # overlay every run's curves
 
 Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
@@ -32,6 +33,7 @@ from leakyrnn.checkpoint import FolderInUse, FolderLock
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
 from leakyrnn.distributed import Sweep, environment_int
 from leakyrnn.grid import expand_grid, format_value, label_of, run_result, shortened, write_report
+from leakyrnn.studies import run_study, split_study
 from biped.task import biped_task
 from leakyrnn.tasks import figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
@@ -46,11 +48,11 @@ from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
 def check_size(config: TrainConfig, runs: int) -> None:
     """Refuse a run that leaves no time step or cannot fit in this machine's memory (estimated:
     K weight matrices with their gradients and optimizer state, 16 patterns' trajectories)."""
-    if config.task == "figure8" and not PERIODS * PERIOD / config.dt >= 0.5:
+    if config.task.startswith("figure8") and not PERIODS * PERIOD / config.dt >= 0.5:
         raise ValueError(f"--dt {config.dt:g} leaves no time step in a figure-8 pattern "
                          f"({PERIODS * PERIOD:g} time units): dt must be at most {2 * PERIODS * PERIOD:g}")
-    neurons = config.hidden + (5 if config.task == "figure8" else 6)
-    steps = PERIODS * PERIOD / config.dt if config.task == "figure8" else config.seconds / BIPED_DT
+    neurons = config.hidden + (5 if config.task.startswith("figure8") else 6)
+    steps = PERIODS * PERIOD / config.dt if config.task.startswith("figure8") else config.seconds / BIPED_DT
     needed = BYTES * (4 * runs * neurons ** 2 + 3 * 16 * runs * neurons * steps)
     if config.task == "biped":  # the CPG's walk is recorded at 10 kHz: 16 walkers' state
         needed += BYTES * 16 * 32 * config.seconds * 1e4
@@ -66,6 +68,8 @@ def build_task(config: TrainConfig):
     """The task's training and test sets; the biped's data is recorded once, then cached."""
     if config.task == "figure8":
         return figure8_task(config.dt)
+    if config.task == "figure8_single":  # Figure 3.6: train on θ = 0 alone, test on θ = π/8
+        return figure8_task(config.dt, count=1)
     if abs(BIPED_DT - config.dt) > 1e-12:
         raise ValueError(f"the biped's data is sampled at dt = {BIPED_DT:g} s; --dt {config.dt:g} does not match")
     return biped_task(config.seconds, sample_hz=1 / BIPED_DT)
@@ -127,7 +131,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     for name, parse in GRID_FLAGS.items():
         setting(name, listing(parse), HELP.get(name, ""), metavar="LIST")
     setting("dt", positive_float, "Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
-    setting("seconds", positive_float, "biped: seconds of walking in each training pattern (100 samples a second)")
+    setting("seconds", positive_float, "biped: seconds of walking in each training pattern (100 samples a second; "
+            "Tables 4.1-4.5 trained on 5)")
     setting("tau_init", positive_float)
     setting("init_range", positive_float, "initial W uniform in ±this")
     setting("segment_length", positive_int, "keep the trajectory only every this many steps and recompute it "
@@ -151,6 +156,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                              "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
                              "shared among torchrun's ranks on the machine)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--study", metavar="NAME",
+                        help="run the thesis's grid for a figure or table (leakyrnn/studies.py) into "
+                             "--logdir (default runs/studies/NAME); other flags override it; 'list' lists them")
     args = parser.parse_args(argv)
     if args.resume and args.logdir is None:
         parser.error("--resume needs --logdir, the directory of the run to continue")
@@ -276,7 +284,13 @@ def resume_command(argv: list[str], folder: Path) -> str:
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    study, argv = split_study(sys.argv[1:] if argv is None else list(argv))
+    if study is not None:
+        try:
+            return run_study(study, argv, main)
+        except ValueError as error:
+            print(f"train.py: error: {error}", file=sys.stderr)
+            return 2
     args = parse_args(argv)
     kernels.set_num_threads(args.threads)
     folder = None  # the run's or grid's directory, once chosen

@@ -144,9 +144,13 @@ BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data
 # biped of chapter 4.  The figure 8's τ floor is dt (= 1): with the library's 0.05 (the biped's
 # floor, where dt/τ_min = 0.2) a neuron can reach dt/τ = 20 and the Euler step (2.14) blows up;
 # at c = 1 that stalled 3 of 4 seeds at E ≈ 5.7, while with τ_min = dt all 4 learn.
-TASK_DEFAULTS = {"figure8": {"tau_min": 1.0},
+# Tables 4.1-4.5 were trained on 5 s of walking: their c = 0.001 runs, which stay at the error of the best
+# constant posture, score 1.22 / 1.28 (training / test); that constant scores 1.18 / 1.24 on 5 s of our data
+# and 2.28 / 2.39 on 10 s (docs/reproduction.md, "The chapter-4 mismatch").
+CHAPTER4_SECONDS = 5.0
+TASK_DEFAULTS = {"figure8": {"tau_min": 1.0}, "figure8_single": {"tau_min": 1.0},
                  "biped": {"dt": BIPED_DT, "hidden": 10, "activation": "relu", "lr": 0.01,
-                           "grad_threshold": 10.0, "plot_every": 5000}}
+                           "grad_threshold": 10.0, "plot_every": 5000, "seconds": CHAPTER4_SECONDS}}
 
 
 def parse_dropout(text: str) -> tuple[str, float]:
