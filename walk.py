@@ -1,4 +1,4 @@
-"""Walk the biped with a trained network (SPEC §6, thesis §4.5) or with Taga's rhythm generator.
+"""Walk the biped with a trained network (docs/biped.md#closed-loop, thesis §4.5) or with Taga's rhythm generator.
 
     python walk.py                                  # the bundled network at u0 = 5.0 for 10 s
     python walk.py --u0 4,5,6 --seconds 20 --gif    # three walkers in one batch, and an animation
@@ -72,7 +72,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help=f"how long to walk, at least one sample (1/{RECORD_HZ:g} s), less than "
                              f"{MAX_SECONDS:g} (default 10)")
     parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment",
-                        help="segment: each segment its own PD torque (SPEC §6, default); contact: the same "
+                        help="segment: each segment its own PD torque (docs/pd_laws.md, default); contact: the same "
                              "with the swing shank driven through the knee, ankle torque only in stance "
                              "(docs/pd_laws.md); literal: (4.10) as printed, unstable")
     parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4")

@@ -1,4 +1,4 @@
-"""Speed of the CPG-driven biped simulation (SPEC §4: RK4 at dt = 1e-4 s), on one thread.
+"""Speed of the CPG-driven biped simulation (docs/biped.md#integrators: RK4 at dt = 1e-4 s), on one thread.
 
 Prints, for B = 1, 16, 256 walkers and each backend, the simulated seconds per wall second of the
 batch (and of all walkers together), then the wall time of 16 walkers × 10 s, the target workload

@@ -4,8 +4,8 @@
 - ``biped.cpg``: the 12 Matsuoka neurons, their feedback and torques, ``walker_step``.
 - ``biped.integrators``: RK4 (default) and Euler over tuples of tensors.
 - ``biped.simulate``: ``simulate_walkers`` runs and records B walkers (numba fast path on CPU).
-- ``biped.data``: ``walking_data``, the filtered, decimated training and test angles (SPEC §5).
-- ``biped.closed_loop``: PD-driven walkers following reference angles, e.g. a trained network's (SPEC §6).
+- ``biped.data``: ``walking_data``, the filtered, decimated training and test angles (docs/biped.md#training-data).
+- ``biped.closed_loop``: PD-driven walkers following reference angles, e.g. a trained network's (docs/biped.md#closed-loop).
 - ``biped.robustness``: the CPG against a network under kicks, slopes, payloads and ground stiffnesses.
 """
 from .body import BodyParams, BodyState, body_derivative, initial_state, step

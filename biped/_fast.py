@@ -1,11 +1,11 @@
-"""Fast CPU path: the CPG-driven biped of SPEC §4 compiled with numba, one walker at a time.
+"""Fast CPU path: the CPG-driven biped of docs/biped.md compiled with numba, one walker at a time.
 
 It computes exactly what ``cpg.walker_derivative`` / ``cpg.walker_step`` compute (the torch reference,
 which is the readable version and carries the equation-by-equation docstrings); a test holds the two
 to the same trajectory. The state of one walker is a flat vector of 52 numbers, [q (14), q̇ (14),
 u (12), v (12)]. Parameters come in as built by ``pack`` from the same dataclasses the torch path uses.
 
-``run_tracking`` is the same loop for the PD-driven walker of ``closed_loop`` (SPEC §6): state
+``run_tracking`` is the same loop for the PD-driven walker of ``closed_loop`` (docs/biped.md#closed-loop): state
 [q (14), q̇ (14)], torques from the PD law on an interpolated reference instead of the neurons.
 Both honour the body's slope (ground frame in ``BodyConstants``) and pushes (``body.push``).
 """
@@ -380,7 +380,7 @@ def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, r
             _accept(body, s, new, anchor, trig, c, b, fall_height, active, min_hip, max_drift)
 
 
-# The PD-tracking walker of closed_loop (SPEC §6): its flat state is [q (14), q̇ (14)], no neurons.
+# The PD-tracking walker of closed_loop (docs/biped.md#closed-loop): its flat state is [q (14), q̇ (14)], no neurons.
 N_BODY_STATE = 2 * bd.N_COORDS
 # Scratch of _tracking_derivative: sin/cos (2×4), torques (6), PD terms (4), body's.
 _T_TRIG, _T_TORQUES, _T_PD, _T_BODY, TRACKING_WORK_SIZE = 0, 8, 14, 18, 18 + BODY_WORK_SIZE

@@ -1,4 +1,4 @@
-"""The five-link planar biped body of thesis Appendix A (Taga 1991), as corrected by SPEC §4.
+"""The five-link planar biped body of thesis Appendix A (Taga 1991), as corrected by docs/biped.md.
 
 Coordinates ``q`` (B, 14), column k holding x_{k+1} of the appendix (angles clockwise from +x, π/2 is
 straight down): hip point (x1, x2); right thigh centre (x3, x4), angle x5; left thigh (x6, x7), x8;
@@ -6,7 +6,7 @@ right shank (x9, x10), x11; left shank (x12, x13), x14. Joint torques ``torques`
 Tr1..Tr6: right hip, left hip, right knee, left knee, right ankle, left ankle.
 
 Every function is pure and batched over B walkers; float64 is the intended dtype. The dynamics are
-``M q̈ = f + Cᵀ F`` with ``C q̈ = γ`` (SPEC §4): the eight joint forces F are solved each call from
+``M q̈ = f + Cᵀ F`` with ``C q̈ = γ`` (docs/biped.md#constraint-forces): the eight joint forces F are solved each call from
 the 8×8 system ``(C M⁻¹ Cᵀ) F = γ − C M⁻¹ f``.
 """
 import math
@@ -27,7 +27,7 @@ class BodyParams:
     b1 = b2 = 10 N·m·s joint damping, bk = 1000 knee-stop damping, kk = 10000 knee-stop torque,
     kg = 10000 N/m ground spring, bg = 1000 N·s/m ground damper, g = 9.8 m/s².
     I1 = m1 l1²/12, I2 = m2 l2²/12: thesis (4.1) and Appendix A (uniform rods about their centres).
-    alpha = 50 1/s: Baumgarte constraint stabilisation, SPEC §4 (not in the thesis).
+    alpha = 50 1/s: Baumgarte constraint stabilisation, docs/biped.md#baumgarte (not in the thesis).
     slope = 0 rad: inclination of the ground line y_g(x) = x tan(slope), uphill along +x for a positive
     slope (a perturbation, not in the thesis); gravity stays vertical in the world frame.
     An added payload is a larger hip mass M; ``kg`` is the ground stiffness.
@@ -95,7 +95,7 @@ class BodyState(NamedTuple):
 
 
 def step_function(x: torch.Tensor) -> torch.Tensor:
-    """h(x) of Appendix A, strict: 1 for x > 0, else 0 (SPEC §4)."""
+    """h(x) of Appendix A, strict: 1 for x > 0, else 0 (docs/biped.md#equations-of-motion)."""
     return (x > 0).to(x.dtype)
 
 
@@ -112,7 +112,7 @@ def mass_diagonal(params: BodyParams, like: torch.Tensor) -> torch.Tensor:
 
 
 def joint_constraints(params: BodyParams, q: torch.Tensor) -> torch.Tensor:
-    """c(q) (B, 8), zero when the joints hold; SPEC §4 position forms (hip, hip, knee, knee per leg)."""
+    """c(q) (B, 8), zero when the joints hold; docs/biped.md#constraints position forms (hip, hip, knee, knee per leg)."""
     h1, h2 = params.l1 / 2, params.l2 / 2
     rows = []
     for leg in LEGS:
@@ -184,12 +184,12 @@ def hip_height(params: BodyParams, q: torch.Tensor) -> torch.Tensor:
 
 
 def ground_forces(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
-    """(Fg1, Fg2, Fg3, Fg4) (B, 4) on the right and left feet, world frame, SPEC §4 "Ground".
+    """(Fg1, Fg2, Fg3, Fg4) (B, 4) on the right and left feet, world frame, docs/biped.md#ground.
 
     The spring-damper acts along the ground's tangent t and normal n: with the foot p, its anchor p0,
     ξ = t·(p - p0), η = n·(p - p0): F_t = -kg ξ - bg t·ṗ, F_n = -kg η + bg f(-n·ṗ) while the foot is
     below the ground line (n·p < 0), else 0; Fg = F_t t + F_n n. On flat ground (t = x̂, n = ŷ)
-    these are SPEC's Fg_x = -kg (x - x0) - bg ẋ, Fg_y = -kg (y - y0) + bg f(-ẏ), bit for bit.
+    these are docs/biped.md#ground's Fg_x = -kg (x - x0) - bg ẋ, Fg_y = -kg (y - y0) + bg f(-ẏ), bit for bit.
     """
     (tx, ty), (nx, ny) = ground_frame(params)
     position, velocity = feet(params, q, qd)
@@ -212,13 +212,13 @@ def normal_forces(params: BodyParams, ground: torch.Tensor) -> torch.Tensor:
 
 
 def contact_flags(params: BodyParams, ground: torch.Tensor) -> torch.Tensor:
-    """(hR, hL) (B, 2): h of each foot's normal ground force, h(Fg2), h(Fg4) on flat ground (SPEC §4)."""
+    """(hR, hL) (B, 2): h of each foot's normal ground force, h(Fg2), h(Fg4) on flat ground (docs/biped.md#ground)."""
     return step_function(normal_forces(params, ground))
 
 
 def update_anchors(params: BodyParams, q: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
     """Touchdown anchors after a step: each follows its foot while the foot is on or above the ground
-    line (n·p >= 0) and stays frozen while below (SPEC §4, no-slip touchdown point)."""
+    line (n·p >= 0) and stays frozen while below (docs/biped.md#ground, no-slip touchdown point)."""
     _, (nx, ny) = ground_frame(params)
     position, _ = feet(params, q, torch.zeros_like(q))
     above = (nx * position[:, 0::2] + ny * position[:, 1::2] >= 0).repeat_interleave(2, dim=1)
@@ -245,7 +245,7 @@ def applied_forces(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, ground
     Gravity on each mass; ground force at each foot (translation of the shank and its moment
     -(l2/2)(Fg_x sin θs + Fg_y cos θs)); thigh: -b1|θt - π/2| θ̇t - (b2 + bk f(θt-θs))(θ̇t-θ̇s)
     - kk h(θt-θs) + Tr_hip + Tr_knee; shank: -(b2 + bk f(θt-θs))(θ̇s-θ̇t) + kk h(θt-θs) - Tr_knee
-    - Tr_ankle (SPEC §4; the knee stop is exactly as written: bk with f, kk with h).
+    - Tr_ankle (docs/biped.md#knee-stop; the knee stop is exactly as written: bk with f, kk with h).
     """
     p = params
     zero = torch.zeros_like(q[:, 0])
@@ -272,7 +272,7 @@ def applied_forces(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, ground
 def accelerations(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, ground: torch.Tensor,
                   torques: torch.Tensor) -> torch.Tensor:
     """q̈ (B, 14) for given ground forces: M q̈ = f + Cᵀ F with C q̈ = γ,
-    γ = -Ċ q̇ - 2α C q̇ - α² c (Baumgarte, SPEC §4); F from (C M⁻¹ Cᵀ) F = γ - C M⁻¹ f."""
+    γ = -Ċ q̇ - 2α C q̇ - α² c (Baumgarte, docs/biped.md#baumgarte); F from (C M⁻¹ Cᵀ) F = γ - C M⁻¹ f."""
     alpha = params.alpha
     inverse_mass = 1.0 / mass_diagonal(params, q)
     C = constraint_jacobian(params, q)
@@ -295,7 +295,7 @@ def body_derivative(params: BodyParams, q: torch.Tensor, qd: torch.Tensor, ancho
 def initial_state(params: BodyParams, batch: int, hip_height: float = 1.09,
                   thigh_angles=(0.45 * math.pi, 0.57 * math.pi), shank_angles=(0.45 * math.pi, 0.57 * math.pi),
                   hip_x: float = 0.0, dtype=torch.float64, device=None) -> BodyState:
-    """The standing start of Appendix A / SPEC §4: x1 = 0, x2 = 1.09, x5 = x11 = 0.45π,
+    """The standing start of Appendix A / docs/biped.md#initial-posture: x1 = 0, x2 = 1.09, x5 = x11 = 0.45π,
     x8 = x14 = 0.57π, centres from the constraints, velocities 0, anchors at the feet.
 
     On a slope the whole posture is lifted by the most either foot's x would sink it, max(0, x_foot

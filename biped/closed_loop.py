@@ -1,11 +1,11 @@
-"""The closed loop of thesis §4.5 / SPEC §6: PD controllers make the biped follow reference angles.
+"""The closed loop of thesis §4.5 / docs/biped.md#closed-loop: PD controllers make the biped follow reference angles.
 
 A reference θ_ref (T_ref, B, 4) of θ1..θ4, sampled at ``reference_hz``, is linearly interpolated to
 the body's 10 kHz; θ̇_ref is the slope of that interpolation on each interval. With
 PD_i = Kp (θ_ref,i − θ_i) + Kd (θ̇_ref,i − θ̇_i), Kp = 7000, Kd = 700 (thesis §4.5), the joint torques
 Tr1..Tr6 (body.py's convention: thigh moment Tr_hip + Tr_knee, shank moment −Tr_knee − Tr_ankle) are:
 
-- ``pd_law="segment"`` (the default, SPEC §6): each segment gets its own PD torque.
+- ``pd_law="segment"`` (the default, docs/pd_laws.md): each segment gets its own PD torque.
   Tr1 = I1 PD1, Tr2 = I1 PD2 (thigh net I1 PD1, I1 PD2); Tr3 = Tr4 = 0;
   Tr5 = −I2 PD3, Tr6 = −I2 PD4 (shank net I2 PD3, I2 PD4, applied through the ankle).
 - ``pd_law="contact"``: the segment law where the actuators have something to push against. In stance
@@ -17,7 +17,7 @@ Tr1..Tr6 (body.py's convention: thigh moment Tr_hip + Tr_knee, shank moment −T
   shank at all, and the robot diverges within a second even replaying the CPG's own angles. Unstable;
   kept to show it.
 
-The trained network (SPEC §5) has no feedback from the body (its inputs (u0, 0.5) are constant), so
+The trained network (docs/biped.md#network) has no feedback from the body (its inputs (u0, 0.5) are constant), so
 ``network_reference`` computes its whole trajectory up front in one batched forward at its own 100 Hz.
 For the network θ̇_ref needs no separate formula: an Euler step is y(k+1) = y(k) + dt (−y + σ(x) + I)/τ,
 so the slope between samples k and k+1 *is* the network's own derivative (−y + σ(x) + I)/τ at sample k.
@@ -62,7 +62,7 @@ class ClosedLoopResult(sim.WalkResult):
 def torque_matrices(pd_law: str, body: bd.BodyParams = bd.BodyParams()) -> torch.Tensor:
     """G (2, 6, 4), G[h] for a leg in swing (h = 0) or stance (h = 1): (Tr1..Tr6) = G[h] (PD1..PD4), each
     torque's row taking its own leg's contact (rows 0, 2, 4 right; 1, 3, 5 left). The segment law of
-    SPEC §6 and (4.10) as printed ignore contact (G[0] = G[1]); the contact law moves the shank's
+    docs/pd_laws.md and (4.10) as printed ignore contact (G[0] = G[1]); the contact law moves the shank's
     torque from the ankle (stance) to the knee (swing)."""
     if pd_law not in PD_LAWS:
         raise ValueError(f"unknown pd_law {pd_law!r}; choose one of {PD_LAWS}")
@@ -94,7 +94,7 @@ def interpolate_reference(reference: torch.Tensor, steps_per_sample: int, dt: fl
 
 def pd_torques(q: torch.Tensor, qd: torch.Tensor, theta_ref: torch.Tensor, theta_rate_ref: torch.Tensor,
                G: torch.Tensor, contact: torch.Tensor, kp: float = KP, kd: float = KD) -> torch.Tensor:
-    """Tr1..Tr6 (B, 6) = G[h] PD with PD_i = Kp (θ_ref,i − θ_i) + Kd (θ̇_ref,i − θ̇_i), (4.10) / SPEC §6;
+    """Tr1..Tr6 (B, 6) = G[h] PD with PD_i = Kp (θ_ref,i − θ_i) + Kd (θ̇_ref,i − θ̇_i), (4.10) / docs/pd_laws.md;
     G (2, 6, 4) from ``torque_matrices``, h of each torque's leg from ``contact`` (B, 2) = (hR, hL)."""
     angles = list(bd.ANGLES)
     pd = kp * (theta_ref - q[:, angles]) + kd * (theta_rate_ref - qd[:, angles])
@@ -104,7 +104,7 @@ def pd_torques(q: torch.Tensor, qd: torch.Tensor, theta_ref: torch.Tensor, theta
 
 
 def load_network(path) -> LeakyRNN:
-    """The 2-input, 4-output walking network of a biped training checkpoint (SPEC §5), with the
+    """The 2-input, 4-output walking network of a biped training checkpoint (docs/biped.md#network), with the
     weights of its best training error (``best_model``; ``model``, the last weights, if absent).
     Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint."""
     payload = load_checkpoint(path, kind="biped")
@@ -129,7 +129,7 @@ def network_reference(network, u0: Union[Sequence[float], torch.Tensor], seconds
     """The network's θ1..θ4 (T, B, 4), float64, at its own rate 1/network.dt, covering ``seconds``.
 
     One batched forward over constant inputs (u0, 0.5) (4.3), the output neurons starting at the
-    standing posture's angles (SPEC §5); T = ceil(seconds / dt) + 1 samples, sample k at k·dt.
+    standing posture's angles (docs/biped.md#training-data); T = ceil(seconds / dt) + 1 samples, sample k at k·dt.
     """
     u0 = sim.check_u0(u0)
     if not (float(seconds) > 0 and math.isfinite(seconds)):
@@ -209,7 +209,7 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
 
 def drive_with_network(network, u0: Union[Sequence[float], torch.Tensor], seconds: float = 10.0,
                        **options) -> ClosedLoopResult:
-    """Walk one biped per u0 driven by a trained ``LeakyRNN`` (SPEC §6); ``options`` go to
+    """Walk one biped per u0 driven by a trained ``LeakyRNN`` (docs/biped.md#closed-loop); ``options`` go to
     ``track_reference`` (pd_law, kp, kd, dt, integrator, record_hz, body, backend, fall_height, pushes,
     progress)."""
     u0 = sim.check_u0(u0)

@@ -1,6 +1,6 @@
-"""Taga's neural rhythm generator (12 Matsuoka neurons) driving the biped, SPEC §4.
+"""Taga's neural rhythm generator (12 Matsuoka neurons) driving the biped, docs/rhythm_generator.md.
 
-Neuron i (1..12 in the SPEC, column i-1 here):
+Neuron i (1..12 in docs/rhythm_generator.md, column i-1 here):
     τ_i u̇_i = -u_i + Σ_j w_ij y_j - β v_i + u0 + Feed_i,   τ'_i v̇_i = -v_i + y_i,   y_i = max(0, u_i).
 Pairs (odd flexor, even extensor): 1,2 right hip; 3,4 left hip; 5,6 right knee; 7,8 left knee;
 9,10 right ankle; 11,12 left ankle. The neurons and the body are integrated together.
@@ -20,7 +20,7 @@ N_NEURONS = 12
 
 @dataclass(frozen=True)
 class CPGParams:
-    """Constants of the rhythm generator, all from SPEC §4 (Taga 1991 via two public transcriptions).
+    """Constants of the rhythm generator, all from docs/rhythm_generator.md#parameters (Taga 1991 via two public transcriptions).
 
     tau, tau_prime: τ = 0.05, τ' = 0.6 for neurons 1-4; τ = 0.025, τ' = 0.3 for neurons 5-12.
     beta: adaptation gain β = 2.5.
@@ -60,14 +60,14 @@ class WalkerState(NamedTuple):
 
 
 def initial_state(body_params: bd.BodyParams, batch: int, dtype=torch.float64, device=None) -> WalkerState:
-    """Standing start of SPEC §4 with u = v = 0."""
+    """Standing start of docs/biped.md#initial-posture with u = v = 0."""
     body = bd.initial_state(body_params, batch, dtype=dtype, device=device)
     zeros = torch.zeros(batch, N_NEURONS, dtype=dtype, device=device)
     return WalkerState(body, zeros, zeros.clone())
 
 
 def sensory_feedback(cpg: CPGParams, q: torch.Tensor, qd: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:
-    """Feed_1..Feed_12 (B, 12), SPEC §4, with hR, hL = contact[:, 0], contact[:, 1]."""
+    """Feed_1..Feed_12 (B, 12), docs/rhythm_generator.md#feedback, with hR, hL = contact[:, 0], contact[:, 1]."""
     a1, a2, a3, a4, a5, a6, a7, a8 = cpg.feedback_gains
     half_pi = math.pi / 2
     th1, th2 = q[:, bd.RIGHT.thigh_angle], q[:, bd.LEFT.thigh_angle]    # x5, x8
@@ -96,7 +96,7 @@ def neuron_derivative(cpg: CPGParams, u: torch.Tensor, v: torch.Tensor, u0: torc
 
 
 def joint_torques(cpg: CPGParams, u: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:
-    """Tr1..Tr6 (B, 6) from the neuron outputs y = max(0, u), SPEC §4; ankles only on contact."""
+    """Tr1..Tr6 (B, 6) from the neuron outputs y = max(0, u), docs/rhythm_generator.md#torques; ankles only on contact."""
     p_hf, p_he, p_kf, p_ke, p_af, p_ae = cpg.torque_gains
     y = bd.ramp(u)
     return torch.stack([p_he * y[:, 1] - p_hf * y[:, 0],
@@ -118,7 +118,7 @@ def walker_derivative(body_params: bd.BodyParams, cpg: CPGParams, q, qd, u, v, a
 
 def walker_step(body_params: bd.BodyParams, cpg: CPGParams, state: WalkerState, u0: torch.Tensor,
                 dt: float = 1e-4, integrator: str = "rk4") -> WalkerState:
-    """One step of body and neurons together (SPEC §4: RK4 at 1e-4 s); anchors updated after it.
+    """One step of body and neurons together (docs/biped.md#integrators: RK4 at 1e-4 s); anchors updated after it.
 
     ``u0`` is a (B,) tensor: each walker has its own tonic input.
     """

@@ -1,4 +1,4 @@
-"""Training and test data of chapter 4 (SPEC §5): CPG-walked limb angles, filtered and decimated.
+"""Training and test data of chapter 4 (docs/biped.md#training-data): CPG-walked limb angles, filtered and decimated.
 
 θ1..θ4 are recorded at the simulation rate (10 kHz at dt = 1e-4 s) for the 8 training and 8 test u0
 values in one batched run, low-passed with a 401-tap linear-phase FIR from ``scipy.signal.firwin``
@@ -95,7 +95,7 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
                  sample_hz: float = 100.0, body: BodyParams = BodyParams(), cpg: CPGParams = CPGParams(),
                  cache_dir: Optional[Union[str, Path]] = None,
                  progress: Optional[Callable[[int, int], None]] = None) -> WalkingData:
-    """The SPEC §5 data set: walk all u0 in one batch, filter, decimate to ``sample_hz``; cached."""
+    """The docs/biped.md#training-data data set: walk all u0 in one batch, filter, decimate to ``sample_hz``; cached."""
     dt = check_dt(dt)
     check_integrator(integrator)
     step_hz = 1.0 / dt

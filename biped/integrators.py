@@ -1,9 +1,9 @@
-"""Fixed-step integrators over a tuple of tensors (SPEC §4, "Integrator").
+"""Fixed-step integrators over a tuple of tensors (docs/biped.md#integrators).
 
 A state is any tuple of tensors ``y``; a derivative is a callable ``derivative(t, y) -> dy/dt`` that
 returns a tuple of the same shapes. Both methods take one step of length ``dt`` from time ``t``:
 
-- ``"rk4"``: classical fourth-order Runge-Kutta, the default (SPEC §4: RK4 at dt = 1e-4 s).
+- ``"rk4"``: classical fourth-order Runge-Kutta, the default (docs/biped.md#integrators: RK4 at dt = 1e-4 s).
 - ``"euler"``: forward Euler, the thesis's choice (falls for u0 >= 6 at dt = 1e-4; needs dt <= 2.5e-5).
 """
 from typing import Callable, Tuple

@@ -1,8 +1,8 @@
-"""Run B CPG-driven walkers for a while and record them (SPEC §4, judged as in SPEC §6).
+"""Run B CPG-driven walkers for a while and record them (docs/rhythm_generator.md, judged as in docs/biped.md#walking-metrics).
 
 ``simulate_walkers`` starts every walker from the standing posture, integrates body and neurons
 together, records hip position, θ1..θ4 and foot contact at a chosen rate, and reports per-walker
-metrics. A walker whose hip drops below ``fall_height`` (0.6 m, SPEC §6) or whose state stops being
+metrics. A walker whose hip drops below ``fall_height`` (0.6 m, docs/biped.md#walking-metrics) or whose state stops being
 finite is frozen where it was and flagged; the rest of the batch carries on.
 
 Two backends compute the same trajectory: "numba" (``_fast``, the default on CPU) and "torch"
@@ -149,7 +149,7 @@ def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 
 
 def walk_result(result_type, u0, start, outputs, n_steps, record_every, dt, record_hz, integrator, **extra):
     """A ``result_type`` (WalkResult or a subclass, given its ``extra`` fields) from what a run returned:
-    speed over the second half, distance from the start, fell = not active at the end (SPEC §6)."""
+    speed over the second half, distance from the start, fell = not active at the end (docs/biped.md#walking-metrics)."""
     final_state, (hip, angles, contact), half_x, active, min_hip, drift = outputs
     final_x = body_of(final_state).q[:, bd.HIP_X].cpu()
     start_x, half_x = body_of(start).q[:, bd.HIP_X].cpu(), half_x.cpu()

@@ -2,7 +2,7 @@
 
 Inputs (4.3): two input neurons held at (u0, 0.5); targets (4.4): the four angles at
 100 Hz (dt = 0.01 s); the output neurons start at the first sample, the robot's
-initial posture (SPEC §5).
+initial posture (docs/biped.md#training-data).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def network_inputs(u0: torch.Tensor, steps: int) -> torch.Tensor:
 
 
 def biped_task(seconds: float = 10.0, **data_options) -> SequenceTask:
-    """The 8 training and 8 test walking patterns of SPEC §5 (``seconds`` of walking each)."""
+    """The 8 training and 8 test walking patterns of docs/biped.md#training-data (``seconds`` of walking each)."""
     data = walking_data(seconds, **data_options)
     steps = data.train_angles.shape[0] - 1
     return SequenceTask(

@@ -1,4 +1,4 @@
-"""Dropout of hidden neurons (§3.8) as connectivity masks, in the two ways of SPEC §3.
+"""Dropout of hidden neurons (§3.8) as connectivity masks, in the two ways of docs/model.md#dropout.
 
 The network's neurons are ordered ``[inputs | hidden | outputs]`` and its weight
 W[i, j] runs from neuron j to neuron i.  A connectivity mask C is an (N, N) bool

@@ -3,7 +3,7 @@
 :func:`leaky_integrator` is the front door; :class:`LeakyIntegratorBPTT` the autograd
 Function behind it, with the hand-written adjoint (2.19)-(2.21) of
 :mod:`leakyrnn.engine.torch_loops` (where the recursions are written out).  This is the
-exact gradient of the discrete forward (SPEC §1), not a discretised continuous adjoint.
+exact gradient of the discrete forward (docs/model.md#exact-adjoint), not a discretised continuous adjoint.
 Error-gradient normalisation (4.9): when ``grad_threshold`` is set, every z(k) whose
 norm over neurons exceeds it (per pattern and network) is rescaled to that norm before
 it propagates further.

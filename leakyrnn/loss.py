@@ -2,7 +2,7 @@
 
 Both integrate over time with the Euler step dt and return one value per
 pattern; the error reported for a set of patterns is the mean over the set
-(SPEC §1).  ``outputs`` and ``targets`` are time-major (T, B, n_output), or
+(docs/model.md#error).  ``outputs`` and ``targets`` are time-major (T, B, n_output), or
 (T, K, B, n_output) for K networks (targets (T, 1, B, n_output) broadcast).
 """
 

@@ -176,7 +176,7 @@ class LeakyRNN(nn.Module):
     def initial_state(self, batch_size: int, output: torch.Tensor | None = None) -> torch.Tensor:
         """y(0): zeros, with the output neurons at ``output`` ((B, n_output) or (n_output,)) if given.
 
-        The biped network starts its outputs at the first target sample (SPEC §1).
+        The biped network starts its outputs at the first target sample (docs/model.md#initial-state).
         """
         y0 = self.W.new_zeros(batch_size, self.n_neurons)
         if output is not None:

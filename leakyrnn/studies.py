@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 CHAPTER3_EPOCHS = 20000
-CHAPTER3_NOTE = ("The thesis gives no epoch count for its chapter-3 figures; 20 000 epochs (SPEC §2's "
+CHAPTER3_NOTE = ("The thesis gives no epoch count for its chapter-3 figures; 20 000 epochs (docs/figure8.md#expected's "
                  "reference run) were chosen. Seeds 0-3 (the thesis ran one network); the initial W is "
-                 "uniform in ±0.1 (SPEC §2), τ starts at 1, and the figure 8 floors τ at dt = 1 (SPEC §7).")
+                 "uniform in ±0.1 (docs/figure8.md#initial-weights), τ starts at 1, and the figure 8 floors τ at dt = 1 (docs/model.md#tau-floor).")
 # Assumed cost of one run-epoch on an idle core, in a population (not measured on a quiet machine: under
 # the load of six sessions both the figure 8 and the biped measured about 15 ms): `--study list` estimates from it.
 MS_PER_RUN_EPOCH = {"figure8": 0.35, "figure8_single": 0.1, "biped": 1.0}
@@ -73,7 +73,7 @@ def _chapter3(name, source, varied, parts, claim, task="figure8", epochs=CHAPTER
 
 
 BASELINE = ("baseline", ("--lr", "1"))  # "learning rate c = 1 will be added to all comparison plots" (§3.2)
-TABLE_NOTE = ("Tables 4.1-4.5 as SPEC §5 fixes the network (2-10-4, dt = 0.01 s, τ_min = 0.05, W uniform "
+TABLE_NOTE = ("Tables 4.1-4.5 as docs/biped.md#network fixes the network (2-10-4, dt = 0.01 s, τ_min = 0.05, W uniform "
               "in ±0.1, τ starts at 1, outputs start at the first posture), plain gradient descent, one "
               "seed (the thesis ran one) and the chapter-4 default of train.py for the sequence length "
               "(see docs/reproduction.md, 'The chapter-4 mismatch'). A run stops (*) when its error "

@@ -1,7 +1,7 @@
 """The training loop: BPTT epochs over a :class:`SequenceTask`, logged to TensorBoard.
 
 One epoch is a forward and backward pass over every training pattern as one
-batch and one optimizer step (SPEC §2).  :func:`fit_population` trains several
+batch and one optimizer step (docs/figure8.md#epoch).  :func:`fit_population` trains several
 networks of the same shape together — a grid's runs, each with its own
 settings, optimizer state, curves and files — in one batched forward,
 backward and step per epoch (:class:`~leakyrnn.population.Population`);

@@ -1,4 +1,4 @@
-"""The biped body of SPEC §4: parameters, kinematics, constraint forces, ground, integrators."""
+"""The biped body of docs/biped.md: parameters, kinematics, constraint forces, ground, integrators."""
 import math
 
 import pytest

@@ -1,4 +1,4 @@
-"""Taga's rhythm generator walking the biped (SPEC §4), both backends, and the simulation recorder."""
+"""Taga's rhythm generator walking the biped (docs/rhythm_generator.md), both backends, and the simulation recorder."""
 import math
 
 import pytest

@@ -1,4 +1,4 @@
-"""Training data of SPEC §5: zero-phase low-pass, decimation, and the on-disk cache."""
+"""Training data of docs/biped.md#training-data: zero-phase low-pass, decimation, and the on-disk cache."""
 import numpy as np
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""The closed loop of SPEC §6: PD-driven walkers following reference angles (biped.closed_loop)."""
+"""The closed loop of docs/biped.md#closed-loop: PD-driven walkers following reference angles (biped.closed_loop)."""
 
 import math
 
@@ -32,7 +32,7 @@ def test_fast_path_follows_the_torch_reference(cpg_angles):
 
 
 def test_segment_law_walks_the_recorded_cpg_angles(cpg_angles):
-    """SPEC §6: the replay walks 10 s at about 0.94, 1.17, 1.32 m/s, tracking error 0.04-0.11 rad."""
+    """docs/pd_laws.md: the replay walks 10 s at about 0.94, 1.17, 1.32 m/s, tracking error 0.04-0.11 rad."""
     walk = track_reference(cpg_angles, 100, 10.0, u0=[4.0, 5.0, 6.45])
     assert not walk.fell.any() and walk.min_hip_height.min() > 0.75
     assert torch.allclose(walk.speed, torch.tensor([0.94, 1.17, 1.32], dtype=torch.float64), rtol=0.05)

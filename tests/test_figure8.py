@@ -29,7 +29,7 @@ def test_targets_repeat_after_one_period():
 
 
 def test_untrained_network_at_one_half_scores_about_five():
-    """SPEC §2: outputs stuck at 0.5 give E ≈ 5.1 per pattern over 64 time units."""
+    """docs/model.md#error: outputs stuck at 0.5 give E ≈ 5.1 per pattern over 64 time units."""
     task = figure8_task()
     errors = pattern_errors(torch.full_like(task.train_targets, 0.5), task.train_targets, task.dt)
     torch.testing.assert_close(errors, torch.full((8,), 5.12, dtype=torch.float64))

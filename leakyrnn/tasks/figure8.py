@@ -1,4 +1,4 @@
-"""The figure-8 pattern generation task of §3.1, (3.1)-(3.2), as fixed by SPEC §2.
+"""The figure-8 pattern generation task of §3.1, (3.1)-(3.2), as fixed by docs/figure8.md.
 
 Targets ``0.4 R(θ) [sin(πt/16), sin(πt/8)] + (0.5, 0.5)`` at t = 1 .. 64 (two periods
 of 32 steps with dt = 1); constant inputs ``(sin θ, cos θ, 0.5)``.  Training θ = nπ/4,
