@@ -10,7 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-import train  # noqa: E402
+from leakyrnn.commands import train  # noqa: E402
 
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 SUMMARY = re.compile(r"training error (\d+\.\d+) \(best (\d+\.\d+)\),\s+test error (\d+\.\d+) \(best (\d+\.\d+)\)")

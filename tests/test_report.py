@@ -8,7 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-import train  # noqa: E402
+from leakyrnn.commands import train  # noqa: E402
 from leakyrnn import report  # noqa: E402
 from leakyrnn.studies import STUDIES  # noqa: E402
 

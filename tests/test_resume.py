@@ -81,7 +81,7 @@ def test_resume_with_other_flags_is_refused(tmp_path, change, message):
 
 # In-process cases: train.main(argv) with a Ctrl-C injected at a chosen epoch.
 sys.path.insert(0, str(ROOT))
-import train as train_py  # noqa: E402
+from leakyrnn.commands import train as train_py  # noqa: E402
 from leakyrnn import training  # noqa: E402
 from leakyrnn.checkpoint import FolderLock  # noqa: E402
 
@@ -263,7 +263,7 @@ class _Payload:
 
 
 def test_a_malicious_checkpoint_runs_nothing(tmp_path, capsys):
-    import walk
+    from leakyrnn.commands import walk
 
     logdir, marker = tmp_path / "run", tmp_path / "pwned"
     assert main([*QUICK, "--epochs", "20", "--logdir", str(logdir)], capsys)[0] == 0

@@ -11,8 +11,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-import train  # noqa: E402
-import walk  # noqa: E402
+from leakyrnn.commands import train  # noqa: E402
+from leakyrnn.commands import walk  # noqa: E402
 from leakyrnn.network import LeakyRNN  # noqa: E402
 from leakyrnn.training import TrainConfig  # noqa: E402
 

@@ -1,0 +1,362 @@
+"""Train leaky-integrator networks by exact BPTT, one run or a comparison grid.
+
+    python train.py                                   # the thesis's figure-8 baseline: gradient descent, c = 1
+    python train.py --epochs 20000 --optimizer momentum --momentum 0,0.1,0.4,0.5,0.9
+    python train.py --lr 0.1,0.3,1,3,10               # a grid: one run each, one folder, one report
+    python train.py --study list                      # the thesis's figures and tables as presets (--study NAME)
+    tensorboard --logdir runs                         # overlay every run's curves
+
+Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
+into its directory (by default a name under runs/ built from the flags).  A
+grid also writes comparison.png (the runs' curves overlaid) and table.md.
+Flags marked LIST take comma-separated values; a LIST flag with several values
+makes a grid.  --resume continues the run (or grid) in --logdir; a run killed
+before its first checkpoint starts over.  One process at a time writes a run's
+folder.  Bad input gets one line on stderr and exit status 2; Ctrl-C one line
+with the command that resumes, and exit status 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+import torch
+
+from leakyrnn import kernels
+from leakyrnn.activations import ACTIVATION_NAMES
+from leakyrnn.checkpoint import FolderInUse, FolderLock
+from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
+from leakyrnn.distributed import Sweep, environment_int
+from leakyrnn.grid import expand_grid, format_value, label_of, run_result, shortened, write_report
+from leakyrnn.studies import run_study, split_study
+from leakyrnn.tasks import figure8_task
+from leakyrnn.tasks.figure8 import PERIOD, PERIODS
+from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
+from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, TrainConfig, TrainingInterrupted, fit,
+                               fit_population, parse_dropout)
+from biped.task import biped_task
+
+TASKS = tuple(TASK_DEFAULTS)
+BYTES = 8  # a float64
+
+
+def check_size(config: TrainConfig, runs: int) -> None:
+    """Refuse a run that leaves no time step or cannot fit in this machine's memory (estimated:
+    K weight matrices with their gradients and optimizer state, 16 patterns' trajectories)."""
+    if config.task.startswith("figure8") and not PERIODS * PERIOD / config.dt >= 0.5:
+        raise ValueError(f"--dt {config.dt:g} leaves no time step in a figure-8 pattern "
+                         f"({PERIODS * PERIOD:g} time units): dt must be at most {2 * PERIODS * PERIOD:g}")
+    neurons = config.hidden + (5 if config.task.startswith("figure8") else 6)
+    steps = PERIODS * PERIOD / config.dt if config.task.startswith("figure8") else config.seconds / BIPED_DT
+    needed = BYTES * (4 * runs * neurons ** 2 + 3 * 16 * runs * neurons * steps)
+    if config.task == "biped":  # the CPG's walk is recorded at 10 kHz: 16 walkers' state
+        needed += BYTES * 16 * 32 * config.seconds * 1e4
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if needed > memory:
+        raise ValueError(f"--hidden {config.hidden} with {steps:.3g} time steps a pattern "
+                         f"(--dt {config.dt:g}{f', --seconds {config.seconds:g}' if config.task == 'biped' else ''}) "
+                         f"needs about {needed / 2 ** 30:.3g} GiB, more than this machine's "
+                         f"{memory / 2 ** 30:.3g} GiB")
+
+
+def build_task(config: TrainConfig):
+    """The task's training and test sets; the biped's data is recorded once, then cached."""
+    if config.task == "figure8":
+        return figure8_task(config.dt)
+    if config.task == "figure8_single":  # Figure 3.6: train on θ = 0 alone, test on θ = π/8
+        return figure8_task(config.dt, count=1)
+    if abs(BIPED_DT - config.dt) > 1e-12:
+        raise ValueError(f"the biped's data is sampled at dt = {BIPED_DT:g} s; --dt {config.dt:g} does not match")
+    return biped_task(config.seconds, sample_hz=1 / BIPED_DT)
+
+
+def dropout(text: str):
+    try:
+        parse_dropout(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+positive_float = number(float)
+positive_int = number(int)
+off = ("none", "inf", "off")
+
+# Settings a grid may vary: flag → parser of one value.
+GRID_FLAGS = {
+    "lr": positive_float, "optimizer": choice(OPTIMIZERS), "momentum": number(float, 0, True, 1),
+    "dbd_lambda": number(float, 0, True), "dbd_phi": number(float, 0, True, 1.0000001),
+    "dbd_theta": number(float, 0, True, 1), "error_cap": number(float, none_words=off),
+    "loss": choice(LOSSES), "l1": number(float, 0, True), "l2": number(float, 0, True),
+    "dropout": dropout, "clip_norm": number(float, none_words=off),
+    "activation": choice(ACTIVATION_NAMES), "hidden": positive_int,
+    "tau_min": positive_float, "grad_threshold": number(float, none_words=off),
+    "seed": number(int, 0, True),
+}
+HELP = {
+    "lr": "the learning constant c", "optimizer": "gd (2.22)-(2.23), momentum (3.11), dbd (3.4)-(3.10), adam",
+    "momentum": "momentum constant a (3.11)", "dbd_lambda": "Λ of delta-bar-delta (3.10)",
+    "dbd_phi": "φ, delta-bar-delta's multiplicative decrease", "dbd_theta": "Jacobs' bar-average θ (0 = thesis)",
+    "error_cap": "delta-bar-delta's cap on E in K = Λ min(E, cap); 'none' = no cap",
+    "loss": "mse (2.16) or xent (3.13)", "l1": "Λ of L1 (3.16)", "l2": "Λ of L2 (3.18)",
+    "dropout": "none, random:P (isolate round(P·hidden) neurons each epoch) or groups (3.8)",
+    "clip_norm": "Pascanu's parameter-gradient norm clipping; 'none' = off",
+    "tau_min": "floor of the time constants (3.9)",
+    "grad_threshold": "error-gradient normalisation (4.9) inside the backward; 'none' = off",
+}
+
+
+def default_text(name: str) -> str:
+    """The default of setting ``name`` for each task, for --help (TrainConfig.for_task holds them)."""
+    values = {task: getattr(TrainConfig.for_task(task), name) for task in TASKS}
+    figure8, biped = values["figure8"], values["biped"]
+    return f"default {figure8}" + ("" if biped == figure8 else f"; biped {biped}")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = OneLineParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=TASKS, default="figure8")
+
+    def setting(name: str, parse, help_text: str = "", **options):
+        """A flag for TrainConfig's ``name``; unset (None) means the task's default."""
+        parser.add_argument("--" + name.replace("_", "-"), dest=name, type=parse, default=None,
+                            help=f"{help_text} ({default_text(name)})".lstrip(), **options)
+
+    setting("epochs", positive_int)
+    for name, parse in GRID_FLAGS.items():
+        setting(name, listing(parse), HELP.get(name, ""), metavar="LIST")
+    setting("dt", positive_float, "Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
+    setting("seconds", positive_float, "biped: seconds of walking in each training pattern (100 samples a second; "
+            "Tables 4.1-4.5 trained on 5)")
+    setting("tau_init", positive_float)
+    setting("init_range", positive_float, "initial W uniform in ±this")
+    setting("segment_length", positive_int, "keep the trajectory only every this many steps and recompute it "
+            "in the backward: the same gradients in less memory (None: keep every step)")
+    setting("divergence_factor", number(float, 1), "a run whose error exceeds this times its first error has "
+            "diverged")
+    setting("divergence_window", number(int, 0, True), "a run whose training error stays above the untrained "
+            "network's for this many epochs has diverged (half of it at the run's end); 0: never")
+    setting("dtype", choice(("float64", "float32")))
+    setting("device", str)
+    setting("eval_every", positive_int)
+    setting("plot_every", number(int, 0, True), "figures of outputs against targets every this many epochs; 0: none")
+    setting("checkpoint_every", positive_int)
+    parser.add_argument("--logdir", type=Path, default=None,
+                        help="default: runs/<task>/<name built from the flags>")
+    parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
+    parser.add_argument("--population", type=positive_int, default=32,
+                        help="a grid trains up to this many runs of the same shape as one batch (1: one by one)")
+    parser.add_argument("--threads", type=positive_int, default=None,
+                        help="threads a population's kernels split its networks over; the results do not "
+                             "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
+                             "shared among torchrun's ranks on the machine)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--study", metavar="NAME",
+                        help="run the thesis's grid for a figure or table (leakyrnn/studies.py) into "
+                             "--logdir (default runs/studies/NAME); other flags override it; 'list' lists them")
+    args = parser.parse_args(argv)
+    if args.resume and args.logdir is None:
+        parser.error("--resume needs --logdir, the directory of the run to continue")
+    if args.device is not None and args.device != "cpu" and not args.device.startswith("cuda"):
+        parser.error(f"--device must be 'cpu' or a CUDA device such as 'cuda:0', got {args.device!r}")
+    if args.device is not None and args.device.startswith("cuda") and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}: this machine has no CUDA device")
+    if args.logdir is not None:
+        try:
+            check_folder(args.logdir)
+        except ValueError as error:
+            parser.error(str(error))
+    if args.threads is None:
+        try:
+            args.threads = default_threads()
+        except ValueError as error:
+            parser.error(str(error))
+    return args
+
+
+def check_folder(path: Path) -> None:
+    """Refuse a --logdir that cannot be a folder: a file, or a name too long for the file system."""
+    existing = path.absolute()
+    while existing != existing.parent and not os.path.lexists(existing):  # lexists: False for a long name
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"--logdir {path}: {os.path.relpath(existing) if not path.is_absolute() else existing} "
+                         f"is a file, not a folder")
+    limit = os.pathconf(existing, "PC_NAME_MAX")
+    for part in path.parts:
+        if len(os.fsencode(part)) > limit - 3:  # room for fresh_directory's "-2"
+            raise ValueError(f"--logdir: the name {part[:16]}… is {len(os.fsencode(part))} bytes long; "
+                             f"this file system allows {limit} per name")
+
+
+def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]:
+    """The configuration shared by every run, and the settings the grid varies."""
+    given = {name: getattr(args, name) for name in GRID_FLAGS if getattr(args, name) is not None}
+    for name, values in given.items():
+        repeated = sorted({format_value(value) for value in values if values.count(value) > 1})
+        if repeated:
+            raise ValueError(f"--{name.replace('_', '-')} lists {', '.join(repeated)} more than once; "
+                             f"each value makes one run, give each once")
+    single = {name: values[0] for name, values in given.items() if len(values) == 1}
+    varied = {name: values for name, values in given.items() if len(values) > 1}
+    shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
+              if getattr(args, f.name, None) is not None and f.name not in GRID_FLAGS and f.name != "task"}
+    return TrainConfig.for_task(args.task, **shared, **single), varied
+
+
+def run_name(config: TrainConfig) -> str:
+    """A directory name from the settings that differ from the defaults (hashed past 120 bytes)."""
+    defaults = TrainConfig.for_task(config.task)
+    parts = [f"{config.optimizer}_lr{format_value(config.lr)}", config.activation, f"h{config.hidden}"]
+    for field in fields(TrainConfig):
+        if field.name in ("task", "epochs", "lr", "optimizer", "activation", "hidden", "seed", "device",
+                          "eval_every", "plot_every", "checkpoint_every"):
+            continue
+        value = getattr(config, field.name)
+        if value != getattr(defaults, field.name):
+            parts.append(field.name.replace("_", "-") + format_value(value).replace(":", ""))
+    return shortened("_".join(parts + [f"seed{config.seed}"]))
+
+
+def grid_name(varied: dict[str, list]) -> str:
+    return shortened("grid_" + "_".join(f"{name.replace('_', '-')}{','.join(map(format_value, values))}"
+                                        for name, values in varied.items()))
+
+
+def populations(runs: list, size: int) -> list[list]:
+    """Group a grid's runs that can train as one batch (same shape), at most ``size`` to a group."""
+    groups: dict[tuple, list] = {}
+    for settings, config in runs:
+        groups.setdefault(config.shape_key(), []).append((settings, config))
+    return [group[i:i + size] for group in groups.values() for i in range(0, len(group), size)]
+
+
+def continues(logdir: Path, in_grid: bool) -> bool:
+    """For --resume: whether the run in ``logdir`` continues from its checkpoint.  A run killed
+    before its first checkpoint starts over (said on stderr); a grid's run not begun yet begins."""
+    if (logdir / "checkpoint.pt").exists():
+        return True
+    if logdir.is_dir() and any(path.name != FolderLock.name for path in logdir.iterdir()):
+        FolderLock(logdir).release()  # refuse now, before saying anything, if another process writes it
+        print(f"train.py: {logdir} has no checkpoint.pt (stopped before its first one); "
+              f"starting that run over from epoch 0", file=sys.stderr)
+        return False
+    if in_grid:
+        return False
+    raise ValueError(f"--resume: {logdir} holds no run to continue (no checkpoint.pt)")
+
+
+def report(summary: dict, logdir: Path) -> None:
+    def shown(value):
+        return "—" if value is None else f"{value:.4f}"
+
+    state = "diverged (*)" if summary["diverged"] else "done"
+    print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
+          f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch; training error "
+          f"{shown(summary['final_train_error'])} (best {shown(summary['best_train_error'])}), test error "
+          f"{shown(summary['final_test_error'])} (best {shown(summary['best_test_error'])})")
+
+
+def default_threads() -> int:
+    """LEAKYRNN_THREADS if set, else this process's cores divided among torchrun's local ranks."""
+    if os.environ.get("LEAKYRNN_THREADS", "").strip():
+        return kernels.get_num_threads()
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return max(1, cores // environment_int("LOCAL_WORLD_SIZE", 1, 1))
+
+
+def resume_command(argv: list[str], folder: Path) -> str:
+    """The command line that continues this one's run or grid in ``folder``."""
+    kept, skip = [], False
+    for token in argv:
+        if skip:
+            skip = False
+        elif token == "--logdir":
+            skip = True
+        elif token != "--resume" and not token.startswith("--logdir="):
+            kept.append(token)
+    return shlex.join(["python", "train.py", *kept, "--logdir", str(folder), "--resume"])
+
+
+def main(argv=None) -> int:
+    study, argv = split_study(sys.argv[1:] if argv is None else list(argv))
+    if study is not None:
+        try:
+            return run_study(study, argv, main)
+        except ValueError as error:
+            print(f"train.py: error: {error}", file=sys.stderr)
+            return 2
+    args = parse_args(argv)
+    kernels.set_num_threads(args.threads)
+    folder = None  # the run's or grid's directory, once chosen
+    try:
+        config, varied = base_config(args)
+        runs = expand_grid(config, varied)
+        check_size(config, min(len(runs), args.population))
+        task = build_task(config)
+        if not varied:
+            folder = args.logdir if args.resume else fresh_directory(
+                args.logdir or Path("runs") / config.task / run_name(config))
+            summary = fit(config, task, folder, progress=not args.no_progress,
+                          resume=args.resume and continues(folder, in_grid=False))
+            report(summary, folder)
+            print(f"results in {folder}/ (summary.json, checkpoint.pt); "
+                  f"curves: tensorboard --logdir {folder.parent}")
+            return 0
+        names = [run_name(run_config) for _, run_config in runs]
+        if len(set(names)) < len(names):
+            twice = sorted({name for name in names if names.count(name) > 1})
+            raise ValueError(f"two runs of the grid would share the folder {twice[0]}")
+        if args.resume and not args.logdir.is_dir():
+            raise ValueError(f"--resume: {args.logdir} holds no grid to continue")
+        sweep = Sweep(config.device)  # under torchrun, each rank trains its share of the grid
+        if sweep.world_size > 1 and args.logdir is None:
+            raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
+        folder = args.logdir if args.resume or sweep.world_size > 1 else fresh_directory(
+            args.logdir or Path("runs") / config.task / grid_name(varied))
+        mine = []
+        for population in populations(sweep.share(runs), args.population):
+            configs = [run_config for _, run_config in population]
+            logdirs = [folder / run_name(run_config) for run_config in configs]
+            resume = [args.resume and continues(logdir, in_grid=True) for logdir in logdirs]
+            summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
+            for (settings, _), summary, logdir in zip(population, summaries, logdirs):
+                report(summary, logdir)
+                write_grid_session(logdir, varied, settings, summary)
+                mine.append(run_result(label_of(settings), logdir))
+        results = sweep.gather(mine)
+        sweep.close()
+        if sweep.is_leader:
+            write_grid_experiment(folder, varied)
+            picture, table = write_report(results, folder, f"{config.task}: {', '.join(varied)}")
+            print(table.read_text())
+            print(f"grid in {folder}/: {picture.name}, {table.name}; "
+                  f"curves: tensorboard --logdir {folder}")
+        return 0
+    except TrainingInterrupted as stop:
+        print(f"train.py: interrupted at epoch {stop.epoch}; resume with: {resume_command(argv, folder)} "
+              f"(continues from epoch {stop.checkpoint_epoch})", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
+        return 130
+    except (ValueError, TypeError, FolderInUse) as error:  # CheckpointError is a ValueError
+        print(f"train.py: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"train.py: error: cannot write {error.filename or folder}: {error.strerror or error}",
+              file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("train.py: error: out of memory; use a smaller --hidden, --population or a larger --dt",
+              file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,208 @@
+"""Walk the biped with a trained network (docs/biped.md#closed-loop, thesis §4.5) or with Taga's rhythm generator.
+
+    python walk.py                                  # the bundled network at u0 = 5.0 for 10 s
+    python walk.py --u0 4,5,6 --seconds 20 --gif    # three walkers in one batch, and an animation
+    python walk.py --controller cpg --u0 5.5        # the CPG that the network learned from
+    python walk.py --checkpoint runs/biped/RUN/checkpoint.pt --pd-law literal   # (4.10) as printed: falls
+    python walk.py --u0 4.5,5.5 --push 3:-1.5 --seconds 8   # a whole-body kick of -1.5 m/s at t = 3 s
+    python walk.py --slope 2 --payload 10 --ground-stiffness 20000   # uphill 2°, 10 kg on the hip, stiffer ground
+
+Perturbations (the CPG and the network get the same): --push T:DV changes the horizontal velocity of
+every body coordinate (x1, x3, x6, x9, x12) by DV m/s at time T. That keeps the joint constraints
+satisfied, leaves the angles' rates alone and changes the momentum by M_total DV (M_total = 70 kg):
+the same perturbation at any phase of the gait, where an impulse on the hip alone would be shared
+out by the constraints into segment spins that depend on the posture at that instant. --slope tilts
+the ground line (anchors and spring-damper along its tangent and normal, gravity still vertical;
+falls and hip heights measured above the ground under the hip); --payload adds to the hip mass M;
+--ground-stiffness replaces the ground spring kg.
+
+The rnn controller computes the network's angles at 100 Hz and makes the body follow them through
+PD controllers at 10 kHz (``biped.closed_loop``); the CPG is simulated at the same u0 too, to compare.
+Writes into --out: summary.json (per u0: speed over the second half, distance, fell, min_hip_height,
+max_constraint_drift; rnn: tracking_error, RMS of the angles against the CPG's,
+reference_tracking_error, against the network's own, and the CPG's own metrics under "cpg"; the
+perturbations), postures.png (stick figures every 0.05 s over the first 5 s, like Figures 4.6/4.7),
+angles.png (θ1..θ4 over time) and with --gif walk.gif; the pictures show at most 8 walkers,
+spread evenly over the u0 list.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+import biped
+from biped import closed_loop, figures
+from biped.body import BodyParams
+from biped.integrators import INTEGRATORS
+from biped.simulate import simulate_walkers
+from leakyrnn.checkpoint import CheckpointError, write_json
+from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
+from leakyrnn.grid import format_value, shortened
+
+CONTROLLERS = ("rnn", "cpg")
+BUNDLED_NETWORK = Path(biped.__file__).resolve().parent / "networks" / "walker.pt"
+RECORD_HZ = 100.0
+METRICS = ("speed", "distance", "fell", "min_hip_height", "max_constraint_drift")
+MAX_SECONDS = 3600.0  # an hour of walking: 3.6e7 body steps a walker
+MAX_DRAWN = 8  # walkers drawn in the pictures
+MAX_SLOPE_DEG = 45.0
+
+
+def push_event(text: str):
+    """An argparse type: T:DV, a push at time T s changing the horizontal velocity by DV m/s."""
+    time, colon, dv = text.partition(":")
+    if not colon:
+        raise argparse.ArgumentTypeError(f"a push is T:DV (time s : velocity change m/s), got {text!r}")
+    return number(float, low_inclusive=True)(time), number(float, low=-math.inf)(dv)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = OneLineParser(prog="walk.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--controller", type=choice(CONTROLLERS), default="rnn",
+                        help="rnn: a trained network through PD control (default); cpg: Taga's rhythm generator")
+    parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK,
+                        help="a biped training checkpoint (default: the bundled biped/networks/walker.pt)")
+    parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[5.0], metavar="LIST",
+                        help="tonic input(s), comma-separated; several walk as one batch (default 5.0)")
+    parser.add_argument("--seconds", type=number(float, 1 / RECORD_HZ, True, MAX_SECONDS), default=10.0,
+                        help=f"how long to walk, at least one sample (1/{RECORD_HZ:g} s), less than "
+                             f"{MAX_SECONDS:g} (default 10)")
+    parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment",
+                        help="segment: each segment its own PD torque (docs/pd_laws.md, default); contact: the same "
+                             "with the swing shank driven through the knee, ankle torque only in stance "
+                             "(docs/pd_laws.md); literal: (4.10) as printed, unstable")
+    parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4")
+    parser.add_argument("--push", type=listing(push_event), default=[], metavar="T:DV[,T:DV...]",
+                        help="whole-body horizontal velocity changes of DV m/s at times T s (0 <= T < --seconds)")
+    parser.add_argument("--slope", type=number(float, low=-MAX_SLOPE_DEG, high=MAX_SLOPE_DEG), default=0.0,
+                        metavar="DEG", help="ground inclination in degrees, uphill along +x if positive "
+                                            f"(|DEG| < {MAX_SLOPE_DEG:g}; default 0)")
+    parser.add_argument("--payload", type=number(float, low_inclusive=True), default=0.0, metavar="KG",
+                        help="mass added to the hip (default 0; the hip alone is 48 kg)")
+    parser.add_argument("--ground-stiffness", type=number(float), default=BodyParams.kg, metavar="N/M",
+                        help=f"ground spring kg in N/m (> 0; default {BodyParams.kg:g})")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default runs/walk/<controller>_u0<values>; never overwritten)")
+    parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    for time, _ in args.push:
+        if not time < args.seconds:
+            parser.error(f"argument --push: time {time:g} s lies outside the walk "
+                         f"(0 <= T < --seconds = {args.seconds:g})")
+    return args
+
+
+def body_params(args) -> BodyParams:
+    """The body of Appendix A with the run's slope, payload and ground stiffness."""
+    return BodyParams(M=BodyParams.M + args.payload, kg=args.ground_stiffness, slope=math.radians(args.slope))
+
+
+def progress_bar(description: str, enabled: bool):
+    """(progress callback for the simulate functions, the tqdm bar to close)."""
+    bar = tqdm(desc=description, unit="step", unit_scale=True, disable=not enabled)
+
+    def update(done, total):
+        bar.total = total
+        bar.update(done - bar.n)
+    return update, bar
+
+
+def simulate(args, network):
+    """(the walk, the CPG's walk at the same u0 or None for the cpg controller)."""
+    options = dict(integrator=args.integrator, record_hz=RECORD_HZ, body=body_params(args), pushes=args.push)
+    update, bar = progress_bar("CPG", not args.no_progress)
+    cpg = simulate_walkers(args.u0, args.seconds, progress=update, **options)
+    bar.close()
+    if network is None:
+        return cpg, None
+    update, bar = progress_bar("network + PD", not args.no_progress)
+    walk = closed_loop.drive_with_network(network, args.u0, args.seconds, pd_law=args.pd_law, progress=update,
+                                          **options)
+    bar.close()
+    return walk, cpg
+
+
+def summarise(args, walk, cpg) -> dict:
+    """summary.json: the run's settings and each walker's metrics (at the top level for one u0)."""
+    walkers = []
+    for b, u0 in enumerate(args.u0):
+        entry = {"u0": u0, **{name: getattr(walk, name)[b].item() for name in METRICS}}
+        if cpg is not None:
+            entry["tracking_error"] = (walk.angles[:, b] - cpg.angles[:, b]).pow(2).mean().sqrt().item()
+            entry["reference_tracking_error"] = walk.tracking_error[b].item()
+            entry["cpg"] = {name: getattr(cpg, name)[b].item() for name in METRICS}
+        walkers.append(entry)
+    settings = {"controller": args.controller, "seconds": args.seconds, "integrator": args.integrator,
+                "pushes": [{"time": time, "dv": dv} for time, dv in args.push], "slope_deg": args.slope,
+                "payload_kg": args.payload, "ground_stiffness": args.ground_stiffness}
+    if cpg is not None:
+        settings.update(checkpoint=str(args.checkpoint), pd_law=args.pd_law)
+    return {**settings, **walkers[0]} if len(walkers) == 1 else {**settings, "walkers": walkers}
+
+
+def drawn_walkers(count: int) -> list[int]:
+    """The walkers the pictures show: all of them, or MAX_DRAWN spread evenly from first to last."""
+    if count <= MAX_DRAWN:
+        return list(range(count))
+    return sorted({round(i * (count - 1) / (MAX_DRAWN - 1)) for i in range(MAX_DRAWN)})
+
+
+def draw(args, walk, cpg, out: Path) -> list[str]:
+    """postures.png, angles.png (and walk.gif) of the walkers :func:`drawn_walkers` picks."""
+    shown = drawn_walkers(len(args.u0))
+    labels = [f"{args.controller}, u0 = {args.u0[b]:g}" for b in shown]
+    hip, angles = walk.hip[:, shown], walk.angles[:, shown]
+    figures.plot_postures(hip, angles, RECORD_HZ, labels, out / "postures.png")
+    figures.plot_angles(walk.time, angles, labels, out / "angles.png",
+                        reference=None if cpg is None else walk.reference[:, shown],
+                        cpg=None if cpg is None else cpg.angles[:, shown])
+    pictures = ["postures.png", "angles.png"]
+    if args.gif:
+        figures.animate(hip, angles, RECORD_HZ, labels, out / "walk.gif")
+        pictures.append("walk.gif")
+    if len(shown) < len(args.u0):
+        print(f"the pictures show {len(shown)} of the {len(args.u0)} walkers: u0 = "
+              f"{', '.join(f'{args.u0[b]:g}' for b in shown)}")
+    return pictures
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        if args.gif and not figures.animation.writers.is_available("pillow"):
+            raise RuntimeError("--gif needs the pillow package (pip install pillow)")
+        network = closed_loop.load_network(args.checkpoint) if args.controller == "rnn" else None
+        name = shortened(f"{args.controller}_u0{','.join(map(format_value, args.u0))}")
+        out = fresh_directory(args.out or Path("runs") / "walk" / name)
+        out.mkdir(parents=True, exist_ok=True)
+    except (CheckpointError, RuntimeError) as error:
+        print(f"walk.py: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"walk.py: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
+        return 2
+    try:
+        walk, cpg = simulate(args, network)
+    except KeyboardInterrupt:
+        print(f"walk.py: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
+        return 130
+    write_json(summarise(args, walk, cpg), out / "summary.json")
+    pictures = draw(args, walk, cpg, out)
+    for b, u0 in enumerate(args.u0):
+        state = "FELL" if walk.fell[b] else "walked"
+        print(f"u0 = {u0:g}: {state}, speed {walk.speed[b].item():.3f} m/s over the second half, "
+              f"distance {walk.distance[b].item():.2f} m in {args.seconds:g} s"
+              + ("" if cpg is None else f" (CPG: {'FELL' if cpg.fell[b] else 'walked'}, "
+                                        f"{cpg.speed[b].item():.3f} m/s, {cpg.distance[b].item():.2f} m)"))
+    print(f"results in {out}/: summary.json, {', '.join(pictures)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
