@@ -15,17 +15,22 @@ from biped.task import biped_task
 from leakyrnn.report import group_runs, read_runs, study_table
 
 THESIS_PLATEAU = "Tables 4.1-4.5, c = 0.001: 1.212-1.245 (training) / 1.273-1.307 (test)"
-# (title, command, folder under ROOT)
+# (title, command, folder under ROOT, seeds and epochs)
 EXPERIMENTS = [
     ("(2.16) as is, 5 s, rectifier",
      "python bench/chapter4_scaled.py --loss-scale 1 --task biped --seconds 5 --activation relu "
-     "--lr 0.001,0.01,0.1,1 --grad-threshold none,10 --epochs 3000 --eval-every 100", "scale1"),
+     "--lr 0.001,0.01,0.1,1 --grad-threshold none,10 --epochs 3000 --eval-every 100", "scale1", "seed 0, 3000 epochs"),
     ("training cost × 0.02 (a step 50× smaller), 5 s, rectifier; threshold 0.025 = 10 × 0.02 / 8 patterns",
      "python bench/chapter4_scaled.py --loss-scale 0.02 --task biped --seconds 5 --activation relu "
-     "--lr 0.001,0.01,0.1,1 --grad-threshold none,0.025 --epochs 3000 --eval-every 100", "s0.02-relu"),
+     "--lr 0.001,0.01,0.1,1 --grad-threshold none,0.025 --epochs 3000 --eval-every 100", "s0.02-relu",
+     "seed 0, 3000 epochs"),
     ("training cost × 0.02, 5 s, linear",
      "python bench/chapter4_scaled.py --loss-scale 0.02 --task biped --seconds 5 --activation linear "
-     "--lr 0.001,0.01,0.1,1 --grad-threshold none,0.025 --epochs 3000 --eval-every 100", "s0.02-linear"),
+     "--lr 0.001,0.01,0.1,1 --grad-threshold none,0.025 --epochs 3000 --eval-every 100", "s0.02-linear",
+     "seed 0, 3000 epochs"),
+    ("a threshold that acts: 0.1 = 10·dt (threshold 10 on the adjoint per unit time ∂E/∂y(k)/dt), 5 s",
+     "python train.py --task biped --activation relu,linear --lr 0.001,0.01,0.1,1 --grad-threshold none,0.1 "
+     "--seed 0,1,2,3 --epochs 1000 --eval-every 100 --plot-every 0", "threshold-dt", "seeds 0-3, 1000 epochs"),
 ]
 
 
@@ -68,9 +73,14 @@ def curvature_text() -> str:
             "gradient flow of 0.001 × 1M × 0.02 = 20) the ground our unscaled c = 0.01 covers in 2000 "
             "epochs: 1.70 (rectifier, first table below), not the 1.22-1.25 of the thesis. "
             "No single scale reproduces both. The "
-            "normalisation (4.9) never acted in any of these grids (threshold rows bit-identical to ∞, "
-            "even at 0.025 in scaled units): ‖z(k)‖ stays near 0.3-0.4 per step. The cause stays open (candidates the evidence has not "
-            "ruled out: the input scale, a per-neuron-over-time norm in (4.9)).")
+            "normalisation (4.9) with threshold 10 never acts (its rows are bit-identical to ∞, "
+            "and so are those at 0.025 in scaled units): ‖z(k)‖ stays near 0.3-0.4 per step. A "
+            "threshold that does act, 0.1 = 10·dt (the last table), keeps c = 0.1 stable for the "
+            "rectifier and the linear network at every seed, where all of them diverge within three "
+            "updates without it, and slows the linear network, as Tables 4.2-4.3 say; but c = 1 "
+            "still diverges at its first update, and no threshold explains the ∞ rows. The cause "
+            "stays open (candidates the evidence has not ruled out: the input scale, a "
+            "per-neuron-over-time norm in (4.9)).")
 
 
 def main(root: Path) -> str:
@@ -92,10 +102,10 @@ def main(root: Path) -> str:
                       "magnitude, so c = 1 is stable at the start. Scaling the inputs is the one candidate "
                       "measured here that removes the curvature bound; it was not trained for lack of time "
                       "(it needs an input-scale option in biped/task.py).", ""]
-    for title, command, folder in EXPERIMENTS:
+    for title, command, folder, scale in EXPERIMENTS:
         groups = group_runs(read_runs(root / folder))
         if groups:
-            parts += [f"### {title}", "", f"`{command}` (seed 0, 3000 epochs)", "", study_table(groups), ""]
+            parts += [f"### {title}", "", f"`{command}` ({scale})", "", study_table(groups), ""]
     return "\n".join(parts)
 
 

@@ -258,3 +258,14 @@ if __name__ == "__main__":  # the table of the closing note
             call()
         except (ValueError, TypeError) as raised:
             print(f"| library: {type(raised).__name__} | {raised} |")
+
+
+def test_curves_csv_that_is_a_folder_gives_one_line(tmp_path, capsys):
+    """A folder (without a checkpoint) whose curves.csv is a directory: --resume starts the run over,
+    says so, then cannot write its curves: one error line, exit status 2."""
+    (tmp_path / "run" / "curves.csv").mkdir(parents=True)
+    status, err = run_tool(train, ["--epochs", "2", "--logdir", str(tmp_path / "run"), "--resume", "--no-progress"],
+                           capsys)
+    starting_over, error = err.strip().splitlines()
+    assert status == 2 and "starting that run over" in starting_over
+    assert error == f"train.py: error: cannot write {tmp_path / 'run' / 'curves.csv'}: Is a directory"
