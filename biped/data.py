@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
-import scipy.signal
 import torch
 
 from leakyrnn.checkpoint import atomic_writer
@@ -53,6 +52,8 @@ def lowpass_taps(taps: int, cutoff_hz: float, sample_hz: float) -> np.ndarray:
         raise ValueError(f"taps must be an odd number >= 3 (a symmetric FIR with integer delay), got {taps}")
     if not 0 < cutoff_hz < sample_hz / 2:
         raise ValueError(f"cutoff_hz must lie in (0, {sample_hz / 2}) Hz, got {cutoff_hz}")
+    import scipy.signal  # here, not at import: it costs seconds of every command's start-up
+
     return scipy.signal.firwin(taps, cutoff_hz, fs=sample_hz)
 
 
@@ -69,6 +70,8 @@ def zero_phase_lowpass(signal: np.ndarray, taps: np.ndarray) -> np.ndarray:
     tail = 2 * signal[-1:] - signal[-2:-half - 2:-1]
     padded = np.concatenate([head, signal, tail], axis=0)
     kernel = taps.reshape((-1,) + (1,) * (signal.ndim - 1))
+    import scipy.signal
+
     return scipy.signal.fftconvolve(padded, kernel, mode="valid", axes=0)
 
 

@@ -17,12 +17,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from .training import TrainConfig, read_curves  # noqa: E402
+from .training import TrainConfig, read_curves
 
 
 def expand_grid(base: TrainConfig, values: dict[str, list]) -> list[tuple[dict, TrainConfig]]:
@@ -74,7 +69,10 @@ def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, 
 
     ``results`` are :func:`run_result` dicts, in the order the table lists them.
     """
-    figure, (train_axis, test_axis) = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    from matplotlib.figure import Figure  # here, not at import: it costs a second of every command's start-up
+
+    figure = Figure(figsize=(12, 4.5))
+    train_axis, test_axis = figure.subplots(1, 2, sharey=True)
     rows = ["| run | final train | best train | final test | best test (epoch) | epochs |",
             "|---|---|---|---|---|---|"]
     for index, result in enumerate(results):
@@ -99,7 +97,6 @@ def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, 
     figure.tight_layout()
     picture, table = out_dir / "comparison.png", out_dir / "table.md"
     figure.savefig(picture, dpi=110)
-    plt.close(figure)
     note = "\n\n`*`: the run diverged (stopped early); its best errors are from before it did.\n"
     table.write_text(f"# {title}\n\n" + "\n".join(rows) + note)
     return picture, table

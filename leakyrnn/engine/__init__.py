@@ -30,8 +30,13 @@ def backend_for(weight: torch.Tensor, activation) -> Backend:
     return KERNEL_LOOPS if takes else TORCH_LOOPS
 
 
-@torch.compiler.assume_constant_result
 def _kernels_take(device, dtype, shape, name, scale) -> bool:
     """:func:`leakyrnn.kernels.takes`, which torch.compile takes as a constant of the graph rather
     than trace the kernels' switches and lazy compiler."""
     return kernels.takes(device, dtype, shape, name, scale)
+
+
+# What torch.compiler.assume_constant_result(_kernels_take) does, without the import of
+# torch._dynamo it makes (~3 s, a third of a command's start-up): mark the function.
+# tests/test_torch_integration.py's fullgraph tests fail if the mark stops working.
+_kernels_take._dynamo_marked_constant = True
