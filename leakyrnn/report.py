@@ -28,7 +28,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from .studies import STUDIES, Study  # noqa: E402
-from .training import read_curves  # noqa: E402
+from .training import TrainConfig, read_curves  # noqa: E402
 
 # Thesis Tables 4.1-4.5: activation → threshold ("inf" / "10") → c → (train, test, diverged).
 _C = (0.001, 0.01, 0.1, 1.0)
@@ -389,9 +389,12 @@ def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Pat
     all_runs = [run for part in ran for run in read_runs(study_dir / part)]
     epochs = sorted({int(run.config.get("epochs", 0)) for run in all_runs})
     seeds = sorted({run.config.get("seed") for run in all_runs})
+    windows = sorted({run.config.get("divergence_window", TrainConfig.divergence_window) for run in all_runs})
+    window_flag = "" if windows == [TrainConfig.divergence_window] else f" --divergence-window {','.join(map(str, windows))}"
     lines += [f"Command: `{study.command()}`" + ("" if epochs == [study.epochs] and tuple(seeds) == study.seeds
+                                                 and not window_flag
                                                  else f" run here with `--epochs {','.join(map(str, epochs))}"
-                                                      f" --seed {','.join(map(str, seeds))}`") + ".",
+                                                      f" --seed {','.join(map(str, seeds))}{window_flag}`") + ".",
               f"Training wall time here: {sum(wall_time(read_runs(study_dir / p)) for p in ran):.0f} s "
               f"(2 shared cores).", "", study.note, ""]
     for part, groups in ran.items():
