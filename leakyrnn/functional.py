@@ -29,7 +29,6 @@ torch.func, torch.compile (fullgraph), torch.export and torch.jit.trace see ever
 
 from __future__ import annotations
 
-import inspect
 import math
 
 import torch
@@ -37,12 +36,13 @@ import torch
 from . import engine
 from .activations import Activation
 from .engine import Trajectory, rates, tau_gradient
+from .engine.positional_function import PositionalFunction
 from .engine.torch_loops import builds_graph, differentiable_gradients
 from .engine.torch_loops import adjoint_recursion, euler_forward  # noqa: F401  (tests use them from here)
 from .segments import SegmentedLeakyIntegratorBPTT
 
 
-class LeakyIntegratorBPTT(torch.autograd.Function):
+class LeakyIntegratorBPTT(PositionalFunction):
     """Autograd Function for (2.11)-(2.14) with the hand-written adjoint (2.19)-(2.21).
 
     Inputs, for K networks: ``weight`` (K, N, N), ``tau`` (K, N), ``inputs`` (T, K, B, n_input)
@@ -82,11 +82,6 @@ class LeakyIntegratorBPTT(torch.autograd.Function):
             weight, a, inputs, Trajectory(*trajectory), grad_outputs, grad_final, ctx.output_start,
             ctx.activation, ctx.grad_threshold)
         return grad_weight, tau_gradient(grad_a, ctx.dt, tau), grad_inputs, grad_y0, None, None, None, None, None
-
-
-# Function.apply binds the arguments to forward's signature on every call (setup_context style);
-# inspect.signature takes its fast path when the signature is already there (~0.1 ms a call saved).
-LeakyIntegratorBPTT.forward.__signature__ = inspect.signature(LeakyIntegratorBPTT.forward)
 
 
 def _with_network_axis(weight, tau, inputs, y0):

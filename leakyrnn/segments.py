@@ -19,15 +19,15 @@ gradients as differentiable torch ops instead (that pass keeps the whole traject
 
 from __future__ import annotations
 
-import inspect
 
 import torch
 
 from .engine import rates, tau_gradient
+from .engine.positional_function import PositionalFunction
 from .engine.torch_loops import builds_graph, differentiable_gradients
 
 
-class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
+class SegmentedLeakyIntegratorBPTT(PositionalFunction):
     """The Function of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` for K networks
     (weight (K, N, N), tau (K, N), inputs (T, K, B, n_input), y0 (K, B, N)), storing y only
     every ``segment_length`` steps (two segments at least).  Returns outputs
@@ -85,4 +85,3 @@ class SegmentedLeakyIntegratorBPTT(torch.autograd.Function):
         return grad_weight, grad_tau, torch.cat(grad_inputs[::-1]), z, *unused
 
 
-SegmentedLeakyIntegratorBPTT.forward.__signature__ = inspect.signature(SegmentedLeakyIntegratorBPTT.forward)  # see functional

@@ -1,5 +1,6 @@
 """The compiled time loops (leakyrnn.kernels) against the torch loops of leakyrnn.functional."""
 
+import os
 import subprocess
 import sys
 
@@ -61,12 +62,14 @@ def test_supports():
     assert kernels.supports(weight, get_activation("sigmoid"))
 
 
-def test_environment_switch(monkeypatch):
-    weight = torch.zeros(3, 3, dtype=torch.float64)
-    monkeypatch.setenv("LEAKYRNN_DISABLE_KERNEL", "1")
-    assert not kernels.supports(weight, get_activation("sigmoid"))
-    monkeypatch.setenv("LEAKYRNN_DISABLE_KERNEL", "0")
-    assert kernels.supports(weight, get_activation("sigmoid"))
+def test_environment_switch():
+    code = ("import torch; from leakyrnn import kernels, get_activation; "
+            "print(kernels.enabled(), kernels.supports(torch.zeros(3, 3, dtype=torch.float64), "
+            "get_activation('sigmoid')))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                            env={**os.environ, "LEAKYRNN_DISABLE_KERNEL": "1"})
+    assert result.stdout.split() == ["False", "False"]
+    assert kernels.enabled()  # this process was started without it
 
 
 def _one_of_k(weight, a, inputs, y0):

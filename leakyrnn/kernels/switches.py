@@ -1,7 +1,7 @@
 """The kernels' switches: on or off, and how many threads a batched call splits its networks over.
 
-- ``LEAKYRNN_DISABLE_KERNEL=1`` in the environment switches the kernels off;
-  :func:`set_enabled` and the context manager :func:`disabled` do it in code.
+- ``LEAKYRNN_DISABLE_KERNEL=1`` in the environment when leakyrnn is imported switches the
+  kernels off; :func:`set_enabled` and the context manager :func:`disabled` do it in code.
 - :func:`set_num_threads` (default 1, or ``LEAKYRNN_THREADS``) splits the K networks of
   a batched call over that many threads, with the same results.
 
@@ -29,14 +29,18 @@ def _threads_from_environment() -> int:
     return 1
 
 
-state = {"compiled": None, "import_failed": False, "enabled": True, "save_sigmoid": True,
+def _disabled_by_environment() -> bool:
+    return os.environ.get("LEAKYRNN_DISABLE_KERNEL", "").strip().lower() in ("1", "true", "yes", "on")
+
+
+# Read once: every call of the network asks several times, and a lookup in os.environ
+# costs microseconds (a tenth of a small network's call in all).
+state = {"compiled": None, "import_failed": False, "enabled": not _disabled_by_environment(), "save_sigmoid": True,
          "threads": _threads_from_environment(), "numba_threads": True}
 
 
 def enabled() -> bool:
-    """True unless switched off by ``LEAKYRNN_DISABLE_KERNEL=1`` or :func:`set_enabled`."""
-    if os.environ.get("LEAKYRNN_DISABLE_KERNEL", "").strip().lower() in ("1", "true", "yes", "on"):
-        return False
+    """True unless switched off by ``LEAKYRNN_DISABLE_KERNEL=1`` at import or :func:`set_enabled`."""
     return state["enabled"]
 
 
