@@ -35,7 +35,7 @@ import torch
 
 from . import engine
 from .activations import Activation
-from .engine import Trajectory, rates, tau_gradient
+from .engine import Trajectory, network_axis, rates, tau_gradient
 from .engine.positional_function import PositionalFunction
 from .engine.torch_loops import builds_graph, differentiable_gradients
 from .engine.torch_loops import adjoint_recursion, euler_forward  # noqa: F401  (tests use them from here)
@@ -46,7 +46,8 @@ class LeakyIntegratorBPTT(PositionalFunction):
     """Autograd Function for (2.11)-(2.14) with the hand-written adjoint (2.19)-(2.21).
 
     Inputs, for K networks: ``weight`` (K, N, N), ``tau`` (K, N), ``inputs`` (T, K, B, n_input)
-    — the external input of the first n_input neurons during each step — ``y0`` (K, B, N),
+    — the external input of the first n_input neurons during each step — ``y0`` (K, B, N)
+    (one network: (N, N), (N,), (T, B, n_input), (B, N), and outputs without the K axis),
     the step ``dt``, an :class:`Activation`, ``grad_threshold`` (None: no normalisation
     (4.9)), ``output_start`` and the ``backend`` (:func:`leakyrnn.engine.backend_for`).
     Outputs: the states y(1..T) of the neurons ``output_start:`` (T, K, B, N - output_start),
@@ -58,10 +59,12 @@ class LeakyIntegratorBPTT(PositionalFunction):
 
     @staticmethod
     def forward(weight, tau, inputs, y0, dt, activation, grad_threshold, output_start, backend):
+        single = weight.dim() == 2
+        weight, tau, inputs, y0 = network_axis.added(weight, tau, inputs, y0)
         a = rates(dt, tau)
         trajectory = backend.forward(weight, a, inputs, y0, activation)
         states = trajectory.states
-        return (states[1:, ..., output_start:], states[-1], a, *trajectory)
+        return (*network_axis.removed(single, states[1:, ..., output_start:], states[-1]), a, *trajectory)
 
     @staticmethod
     def setup_context(ctx, inputs, output):
@@ -74,21 +77,18 @@ class LeakyIntegratorBPTT(PositionalFunction):
     @staticmethod
     def backward(ctx, grad_outputs, grad_final, *_):
         weight, tau, inputs, y0, a, *trajectory = ctx.saved_tensors
+        single = weight.dim() == 2
+        weight, tau, inputs, y0 = network_axis.added(weight, tau, inputs, y0)
+        grad_outputs, grad_final = network_axis.added_to_errors(single, grad_outputs, grad_final)
         if builds_graph(weight, tau, inputs, y0, grad_outputs, grad_final):
             grads = differentiable_gradients(weight, tau, inputs, y0, ctx.dt, ctx.activation, grad_outputs,
                                              grad_final, ctx.output_start, ctx.grad_threshold)
-            return *grads, None, None, None, None, None
-        grad_weight, grad_a, grad_inputs, grad_y0 = ctx.backend.backward(
-            weight, a, inputs, Trajectory(*trajectory), grad_outputs, grad_final, ctx.output_start,
-            ctx.activation, ctx.grad_threshold)
-        return grad_weight, tau_gradient(grad_a, ctx.dt, tau), grad_inputs, grad_y0, None, None, None, None, None
-
-
-def _with_network_axis(weight, tau, inputs, y0):
-    """A single network's arguments as the case K = 1 of the batched form (K networks pass as they are)."""
-    if weight.dim() == 2:
-        return weight.unsqueeze(0), tau.unsqueeze(0), inputs.unsqueeze(1), y0.unsqueeze(0)
-    return weight, tau, inputs, y0
+        else:
+            grad_weight, grad_a, grad_inputs, grad_y0 = ctx.backend.backward(
+                weight, a, inputs, Trajectory(*trajectory), grad_outputs, grad_final, ctx.output_start,
+                ctx.activation, ctx.grad_threshold)
+            grads = grad_weight, tau_gradient(grad_a, ctx.dt, tau), grad_inputs, grad_y0
+        return *network_axis.removed_from_gradients(single, *grads), None, None, None, None, None
 
 
 def _check_shapes(weight, tau, inputs, y0, output_start):
@@ -136,13 +136,12 @@ def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_t
         raise ValueError(f"segment_length must be a positive integer or None, got {segment_length!r}")
     _check_shapes(weight, tau, inputs, y0, output_start)
     dt = float(dt)
-    single = weight.dim() == 2
-    weight, tau, inputs, y0 = _with_network_axis(weight, tau, inputs, y0)
     backend = engine.backend_for(weight, activation)
     differentiable = torch.is_grad_enabled() and any(t.requires_grad for t in (weight, tau, inputs, y0))
     if not differentiable and not torch.jit.is_tracing():  # a trace keeps one path for every later call
-        states = backend.states(weight, rates(dt, tau), inputs, y0, activation)
-        outputs, final = states[1:, ..., output_start:], states[-1]
+        weight_k, tau_k, inputs_k, y0_k = network_axis.added(weight, tau, inputs, y0)
+        states = backend.states(weight_k, rates(dt, tau_k), inputs_k, y0_k, activation)
+        outputs, final = network_axis.removed(weight.dim() == 2, states[1:, ..., output_start:], states[-1])
     elif segment_length is not None and segment_length < inputs.shape[0]:
         outputs, final = SegmentedLeakyIntegratorBPTT.apply(weight, tau, inputs, y0, dt, activation,
                                                             grad_threshold, output_start, segment_length,
@@ -150,6 +149,4 @@ def leaky_integrator(weight, tau, inputs, y0, dt, activation: Activation, grad_t
     else:
         outputs, final = LeakyIntegratorBPTT.apply(weight, tau, inputs, y0, dt, activation, grad_threshold,
                                                    output_start, backend)[:2]
-    if single:
-        outputs, final = outputs.squeeze(1), final.squeeze(0)
     return (outputs, final) if return_final else outputs

@@ -22,14 +22,15 @@ from __future__ import annotations
 
 import torch
 
-from .engine import rates, tau_gradient
+from .engine import network_axis, rates, tau_gradient
 from .engine.positional_function import PositionalFunction
 from .engine.torch_loops import builds_graph, differentiable_gradients
 
 
 class SegmentedLeakyIntegratorBPTT(PositionalFunction):
     """The Function of :class:`~leakyrnn.functional.LeakyIntegratorBPTT` for K networks
-    (weight (K, N, N), tau (K, N), inputs (T, K, B, n_input), y0 (K, B, N)), storing y only
+    (weight (K, N, N), tau (K, N), inputs (T, K, B, n_input), y0 (K, B, N); or one network
+    without the K axis, :mod:`leakyrnn.engine.network_axis`), storing y only
     every ``segment_length`` steps (two segments at least).  Returns outputs
     (T, K, B, N - output_start) and y(T), then (not differentiable) a = dt/τ and y at the
     start of every segment after the first.  Both passes run in
@@ -39,6 +40,8 @@ class SegmentedLeakyIntegratorBPTT(PositionalFunction):
 
     @staticmethod
     def forward(weight, tau, inputs, y0, dt, activation, grad_threshold, output_start, segment_length, backend):
+        single = weight.dim() == 2
+        weight, tau, inputs, y0 = network_axis.added(weight, tau, inputs, y0)
         a = rates(dt, tau)
         outputs, starts = [], []  # the outputs and y at the start of every segment
         y = y0
@@ -47,7 +50,7 @@ class SegmentedLeakyIntegratorBPTT(PositionalFunction):
             states = backend.states(weight, a, inputs[first:first + segment_length], y, activation)
             outputs.append(states[1:, ..., output_start:].clone())  # no segment's whole trajectory stays alive
             y = states[-1].clone()
-        return torch.cat(outputs), y, a, torch.stack(starts[1:])  # starts[0] is y0, an input
+        return *network_axis.removed(single, torch.cat(outputs), y), a, torch.stack(starts[1:])  # starts[0]: y0
 
     @staticmethod
     def setup_context(ctx, inputs, output):
@@ -60,11 +63,14 @@ class SegmentedLeakyIntegratorBPTT(PositionalFunction):
     @staticmethod
     def backward(ctx, grad_outputs, grad_final, *_):
         weight, tau, inputs, y0, a, later_starts = ctx.saved_tensors
+        single = weight.dim() == 2
+        weight, tau, inputs, y0 = network_axis.added(weight, tau, inputs, y0)
+        grad_outputs, grad_final = network_axis.added_to_errors(single, grad_outputs, grad_final)
         unused = (None,) * 6
         if builds_graph(weight, tau, inputs, y0, grad_outputs, grad_final):  # the unsegmented gradients
             grads = differentiable_gradients(weight, tau, inputs, y0, ctx.dt, ctx.activation, grad_outputs,
                                              grad_final, ctx.output_start, ctx.grad_threshold)
-            return *grads, *unused
+            return *network_axis.removed_from_gradients(single, *grads), *unused
         length, backend = ctx.segment_length, ctx.backend
         grad_weight = grad_tau = None
         grad_inputs = []  # the segments' ∂L/∂I, last segment first
@@ -82,6 +88,7 @@ class SegmentedLeakyIntegratorBPTT(PositionalFunction):
             grad_weight = segment_weight if grad_weight is None else grad_weight + segment_weight
             grad_tau = segment_tau if grad_tau is None else grad_tau + segment_tau
             grad_inputs.append(segment_grad_inputs)
-        return grad_weight, grad_tau, torch.cat(grad_inputs[::-1]), z, *unused
+        grads = grad_weight, grad_tau, torch.cat(grad_inputs[::-1]), z
+        return *network_axis.removed_from_gradients(single, *grads), *unused
 
 
