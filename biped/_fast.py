@@ -352,6 +352,13 @@ def _before_step(body, s, anchor, trig, n, b, record_every, half_step, push_step
 
 
 @njit(cache=True)
+def _scratch(state_size, work_size):
+    """Both loops' scratch: the derivative's work, the RK4 stages (5, state), the next state, the
+    constraint c (8) and the segments' sin/cos (2, 4)."""
+    return np.zeros(work_size), np.empty((5, state_size)), np.empty(state_size), np.empty(8), np.empty((2, 4))
+
+
+@njit(cache=True)
 def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, record_every, half_step,
                 fall_height, push_steps, push_dv, active, min_hip, max_drift, half_x, rec_hip, rec_angles,
                 rec_contact):
@@ -365,11 +372,7 @@ def run_walkers(states, anchors, u0, params, dt, use_rk4, first_step, n_steps, r
     set False); ``min_hip`` and ``max_drift`` (max |c|) accumulate per step.
     """
     body = params.body
-    work = np.zeros(WORK_SIZE)
-    stages = np.empty((5, N_STATE))
-    new = np.empty(N_STATE)
-    c = np.empty(8)
-    trig = np.empty((2, 4))
+    work, stages, new, c, trig = _scratch(N_STATE, WORK_SIZE)
     for b in range(states.shape[0]):
         s, anchor = states[b], anchors[b]
         for n in range(first_step, first_step + n_steps):
@@ -448,11 +451,7 @@ def run_tracking(states, anchors, references, steps_per_sample, gains, torque_ma
     """Advance B PD-tracking walkers (closed_loop.track_reference) from global step ``first_step`` by
     ``n_steps``; ``states`` (B, N_BODY_STATE), ``anchors`` (B, 4) in place, ``references`` (B, T_ref, 4).
     Recording, pushing and freezing exactly as ``run_walkers``."""
-    work = np.zeros(TRACKING_WORK_SIZE)
-    stages = np.empty((5, N_BODY_STATE))
-    new = np.empty(N_BODY_STATE)
-    c = np.empty(8)
-    trig = np.empty((2, 4))
+    work, stages, new, c, trig = _scratch(N_BODY_STATE, TRACKING_WORK_SIZE)
     for b in range(states.shape[0]):
         s, anchor, reference = states[b], anchors[b], references[b]
         for n in range(first_step, first_step + n_steps):
