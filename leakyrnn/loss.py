@@ -12,6 +12,8 @@ import torch
 
 from . import kernels
 from .activations import Activation
+from .engine.kernel_loops import direct
+from .engine.positional_function import PositionalFunction
 
 
 def pattern_errors(outputs: torch.Tensor, targets: torch.Tensor, dt: float) -> torch.Tensor:
@@ -33,24 +35,33 @@ def _squared_errors(outputs, targets, dt):
     return 0.5 * dt * (outputs - targets).square().sum(dim=-1).sum(dim=0)
 
 
-class SquaredErrors(torch.autograd.Function):
+class SquaredErrors(PositionalFunction):
     """(2.16) of outputs (T, K, B, n) against targets (T, K or 1, B, n) → (K, B); targets get no gradient.
 
-    The compiled loops of :mod:`leakyrnn.kernels` where they can run, torch ops elsewhere.
+    The compiled loops of :mod:`leakyrnn.kernels` on plain eager CPU tensors, torch ops
+    wherever a tracer or transform must see the computation (torch.compile, torch.func,
+    a backward that builds a graph).
     """
 
+    generate_vmap_rule = True
+
     @staticmethod
-    def forward(ctx, outputs, targets, dt):
-        ctx.save_for_backward(outputs, targets)
-        ctx.dt = dt
-        errors = kernels.squared_errors(outputs, targets, dt)
+    def forward(outputs, targets, dt):
+        errors = kernels.squared_errors(outputs, targets, dt) if direct(outputs, targets) else None
         return _squared_errors(outputs, targets, dt) if errors is None else errors
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        outputs, targets, ctx.dt = inputs
+        ctx.save_for_backward(outputs, targets)
 
     @staticmethod
     def backward(ctx, grad_errors):
         outputs, targets = ctx.saved_tensors
-        grad_outputs = kernels.error_gradients(outputs, targets, ctx.dt, grad_errors)
-        if grad_outputs is None:  # the derivative of (2.16), as torch ops
+        grad_outputs = None
+        if direct(outputs, targets, grad_errors):
+            grad_outputs = kernels.error_gradients(outputs, targets, ctx.dt, grad_errors)
+        if grad_outputs is None:  # the derivative of (2.16), as torch ops (differentiable again)
             grad_outputs = (ctx.dt * grad_errors).unsqueeze(-1) * (outputs - targets)
         return grad_outputs, None, None
 

@@ -11,6 +11,7 @@ from torch._subclasses.fake_tensor import FakeTensorMode
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from leakyrnn import LeakyRNN, get_activation, kernels, leaky_integrator
+from leakyrnn.loss import pattern_errors
 from leakyrnn.engine import kernel_loops
 from leakyrnn.reference import leaky_integrator_autograd
 
@@ -245,3 +246,26 @@ def test_jit_trace_computes_new_inputs(kernel, mode):
         (outputs.square().sum() + final.sum()).backward()
         for actual, wanted in zip((outputs.detach(), final.detach(), network.W.grad, network.tau.grad), expected):
             assert torch.equal(actual, wanted)
+
+
+def test_pattern_errors_under_func_compile_and_double_backward(kernel):
+    """The error (2.16) inside torch.func.grad/vmap, torch.compile(fullgraph) and a second derivative:
+    the same values as its formula written out in torch ops."""
+    generator = torch.Generator().manual_seed(3)
+    outputs = torch.randn(5, 3, 2, dtype=DOUBLE, generator=generator)
+    targets = torch.randn(5, 3, 2, dtype=DOUBLE, generator=generator)
+
+    def ours(y):
+        return pattern_errors(y, targets, DT).sin().sum()
+
+    def formula(y):
+        return (0.5 * DT * (y - targets).square().sum(-1).sum(0)).sin().sum()
+
+    torch.testing.assert_close(torch.func.grad(ours)(outputs), torch.func.grad(formula)(outputs),
+                               rtol=1e-13, atol=1e-15)
+    batch = torch.stack([outputs, 2 * outputs])
+    torch.testing.assert_close(torch.func.vmap(torch.func.grad(ours))(batch),
+                               torch.func.vmap(torch.func.grad(formula))(batch), rtol=1e-13, atol=1e-15)
+    torch.testing.assert_close(torch.compile(ours, fullgraph=True, backend="eager")(outputs), formula(outputs),
+                               rtol=1e-13, atol=0)
+    assert torch.autograd.gradgradcheck(lambda y: pattern_errors(y, targets, DT), outputs.clone().requires_grad_())
