@@ -25,6 +25,25 @@ def _check_count(name: str, value, minimum: int) -> None:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
+def effective_weight(weight: torch.Tensor, trainable_neurons: torch.Tensor,
+                     connectivity: torch.Tensor | None = None) -> torch.Tensor:
+    """The W the recursion runs with: ``weight`` with the input neurons' rows cut (they have no incoming
+    weights), times ``connectivity`` (a dropout mask (3.8)) if given.
+
+    One network's (N, N) or K networks' (K, N, N) stacked, ``connectivity`` broadcasting against it;
+    ``trainable_neurons`` (N,) is False for the input neurons.
+    """
+    weight = weight * trainable_neurons.unsqueeze(1).to(weight.dtype)
+    return weight if connectivity is None else weight * connectivity
+
+
+def effective_tau(tau: torch.Tensor, trainable_neurons: torch.Tensor) -> torch.Tensor:
+    """The τ the recursion runs with: ``tau`` ((N,) or K networks' (K, N)), detached for the input
+    neurons, whose τ is never trained (τ ≥ τ_min holds already: it is projected after every update
+    and load, (3.9))."""
+    return torch.where(trainable_neurons, tau, tau.detach())
+
+
 class LeakyRNN(nn.Module):
     r"""A fully recurrent network of leaky-integrator neurons, (2.11)-(2.14).
 
@@ -184,23 +203,21 @@ class LeakyRNN(nn.Module):
         return y0
 
     def effective_weight(self, connectivity: torch.Tensor | None = None) -> torch.Tensor:
-        """W with the input rows cut (and ``connectivity`` multiplied in, for dropout)."""
-        weight = self.W * self.trainable_neurons.unsqueeze(1).to(self.W.dtype)
-        if connectivity is not None:
-            weight = weight * self._checked_connectivity(connectivity)
-        return weight
+        """W with the input rows cut (and ``connectivity`` multiplied in, for dropout): :func:`effective_weight`."""
+        return effective_weight(self.W, self.trainable_neurons, self._checked_connectivity(connectivity))
 
-    def _checked_connectivity(self, connectivity: torch.Tensor) -> torch.Tensor:
-        """A dropout mask (N, N) in W's dtype; any other shape is refused."""
+    def _checked_connectivity(self, connectivity: torch.Tensor | None) -> torch.Tensor | None:
+        """A dropout mask (N, N) in W's dtype (None stays None); any other shape is refused."""
+        if connectivity is None:
+            return None
         if connectivity.shape != self.W.shape:
             raise ValueError(f"connectivity must have shape {tuple(self.W.shape)}, "
                              f"got {tuple(connectivity.shape)}")
         return connectivity.to(self.W.dtype)
 
     def effective_tau(self) -> torch.Tensor:
-        """τ, detached for the input neurons (τ ≥ τ_min holds already: it is projected after every
-        update and load)."""
-        return torch.where(self.trainable_neurons, self.tau, self.tau.detach())
+        """τ, detached for the input neurons: :func:`effective_tau`."""
+        return effective_tau(self.tau, self.trainable_neurons)
 
     def _time_major_inputs(self, inputs: torch.Tensor) -> tuple[torch.Tensor, bool]:
         if not isinstance(inputs, torch.Tensor):
@@ -252,11 +269,23 @@ class LeakyRNN(nn.Module):
         """y(1..T) of the neurons ``output_start:`` (time-major, (T, B, ·)), y(T), y(0), unbatched."""
         time_major, unbatched = self._time_major_inputs(inputs)
         y0 = self._check_y0(y0, time_major.shape[1], unbatched)
-        after_steps, final = leaky_integrator(
-            self.effective_weight(connectivity), self.effective_tau(), time_major, y0, self.dt,
-            self.activation, self.grad_threshold, output_start=output_start, return_final=True,
-            segment_length=self.segment_length)
+        after_steps, final = self._integrate(self.W, self.tau, time_major, y0, self._checked_connectivity(connectivity),
+                                            output_start=output_start, return_final=True)
         return after_steps, final, y0, unbatched
+
+    def _integrate(self, weight: torch.Tensor, tau: torch.Tensor, inputs: torch.Tensor, y0: torch.Tensor,
+                  connectivity: torch.Tensor | None = None, *, output_start: int = 0, return_final: bool = False):
+        """(2.11)-(2.14) with this network's dt, activation, threshold (4.9) and segments, and the parameters
+        ``weight``, ``tau``: its own, or those of K networks of its shape stacked (a population), as
+        :func:`~leakyrnn.functional.leaky_integrator` takes them (time-major, unchecked: see :meth:`forward`).
+
+        The recursion runs with :func:`effective_weight` (``connectivity`` a dropout mask that broadcasts
+        against ``weight``, in its dtype) and :func:`effective_tau`.
+        """
+        return leaky_integrator(effective_weight(weight, self.trainable_neurons, connectivity),
+                                effective_tau(tau, self.trainable_neurons), inputs, y0, self.dt, self.activation,
+                                self.grad_threshold, output_start=output_start, return_final=return_final,
+                                segment_length=self.segment_length)
 
     def _caller_layout(self, time_major: torch.Tensor, unbatched: bool) -> torch.Tensor:
         if unbatched:

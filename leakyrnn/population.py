@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import torch
 
-from .functional import leaky_integrator
 from .network import LeakyRNN
 from .optim.stacked import stacked_rule
 from .tau_floor import TimeConstants, project_
@@ -61,11 +60,9 @@ class Population:
 
     def __init__(self, networks: list[LeakyRNN], optimizers: list[torch.optim.Optimizer]):
         self.networks, self.optimizers = networks, optimizers
-        first = networks[0]
         self.weight = torch.stack([network.W.detach() for network in networks]).requires_grad_()
         taus = torch.stack([network.tau.detach() for network in networks])
         self.tau = TimeConstants(taus, taus.new_tensor([network.tau_min for network in networks]).unsqueeze(1))
-        self.trainable = first.trainable_neurons
         for k, network in enumerate(networks):
             network.W.data = self.weight.data[k]  # network k's parameters are views of row k
             network.tau.data = self.tau.data[k]
@@ -85,22 +82,20 @@ class Population:
     def outputs(self, positions: list[int], inputs, initial_outputs, connectivities) -> torch.Tensor:
         """The outputs (T, K', B, n_output) of the networks at ``positions``, in one batched call.
 
-        Each gets ``effective_weight(connectivities[i])`` and ``effective_tau()``; every
-        one starts from the same y(0) (``initial_state(B, initial_outputs)``).
+        Each runs as its own ``forward(inputs, initial_state(B, initial_outputs),
+        connectivity=connectivities[i])`` would, through the same :meth:`LeakyRNN._integrate`
+        with its row of the stacked parameters.
         """
         first = self.networks[0]
-        weight = self._rows(self.weight, positions) * self.trainable.unsqueeze(1).to(self.weight.dtype)
-        if any(connectivity is not None for connectivity in connectivities):
-            masks = [torch.ones_like(first.W) if connectivity is None
-                     else self.networks[position]._checked_connectivity(connectivity)
-                     for position, connectivity in zip(positions, connectivities)]
-            weight = weight * torch.stack(masks)
-        taus = self._rows(self.tau, positions)
-        tau = torch.where(self.trainable, taus, taus.detach())
+        connectivity = None
+        if any(mask is not None for mask in connectivities):
+            connectivity = torch.stack([torch.ones_like(first.W) if mask is None
+                                        else self.networks[position]._checked_connectivity(mask)
+                                        for position, mask in zip(positions, connectivities)])
         y0 = first.initial_state(inputs.shape[1], initial_outputs).expand(len(positions), -1, -1)
-        return leaky_integrator(weight, tau, inputs.unsqueeze(1).expand(-1, len(positions), -1, -1), y0,
-                                first.dt, first.activation, first.grad_threshold,
-                                output_start=first.output_slice.start, segment_length=first.segment_length)
+        return first._integrate(self._rows(self.weight, positions), self._rows(self.tau, positions),
+                                inputs.unsqueeze(1).expand(-1, len(positions), -1, -1), y0, connectivity,
+                                output_start=first.output_slice.start)
 
     def backward(self, loss: torch.Tensor) -> None:
         """Fill the stacked gradients from ``loss`` (the networks share no parameter: one backward serves all)."""
