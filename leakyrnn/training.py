@@ -1,14 +1,15 @@
 """The training loop: BPTT epochs over a :class:`SequenceTask`, logged to TensorBoard.
 
 One epoch is a forward and backward pass over every training pattern as one
-batch and one optimizer step (docs/figure8.md#epoch).  :func:`fit_population` trains several
-networks of the same shape together — a grid's runs, each with its own
-settings, optimizer state, curves and files — in one batched forward,
-backward and step per epoch (:class:`~leakyrnn.population.Population`);
-:func:`fit` is the population of one.  Every ``eval_every`` epochs the whole
-network is scored on the training and the test set with the error (2.16) — the
-curves stay in that error whatever the training cost — and each pattern's error
-is logged; every ``plot_every`` epochs a figure of outputs against targets.
+batch and one optimizer step (docs/figure8.md#epoch); :func:`fit` is that loop for
+one network, written out.  :func:`fit_population` trains several networks of the
+same shape together — a grid's runs, each with its own settings, optimizer state,
+curves and files — in one batched forward, backward and step per epoch
+(:class:`~leakyrnn.population.Population`), each ending bitwise where :func:`fit`
+ends it.  Every ``eval_every`` epochs the whole network is scored on the training
+and the test set with the error (2.16) — the curves stay in that error whatever
+the training cost — and each pattern's error is logged; every ``plot_every``
+epochs a figure of outputs against targets.
 
 A run's directory holds TensorBoard events, ``curves.csv`` (epoch, training and
 test error), ``checkpoint.pt`` (everything the run depends on, written every
@@ -69,7 +70,8 @@ from .tensorboard import write_error_layout
 OPTIMIZERS = ("gd", "momentum", "dbd", "adam")
 WEIGHT_LIMIT = 1e12  # |W| or |τ| beyond this is divergence (rule 2): healthy figure-8 runs stay below 100
 CHECKPOINT_KEYS = ("config", "model", "optimizer", "epoch", "elapsed_s", "best", "best_model", "diverged")
-LOSSES = ("mse", "xent")
+OBJECTIVES = {"mse": pattern_errors, "xent": pattern_cross_entropies}  # what each loss trains on
+LOSSES = tuple(OBJECTIVES)
 
 
 @dataclass
@@ -329,6 +331,23 @@ class Run:
     def training_mask(self, epoch: int) -> torch.Tensor | None:
         return None if self.dropout is None else self.dropout.training_mask(epoch).to(self.config.device)
 
+    def keep_cut_off(self, connectivity: torch.Tensor | None):
+        """The step's context: what this epoch's dropout ``connectivity`` cuts off stays as it was."""
+        if connectivity is None:
+            return contextlib.nullcontext()
+        return keep_frozen(connectivity, self.network.W, self.network.tau)
+
+    @torch.no_grad()
+    def scores(self, task: SequenceTask) -> dict:
+        """The outputs and per-pattern errors (2.16) on both sets, for each evaluation mask."""
+        scores = {}
+        for suffix, mask in self.evaluation_masks.items():
+            for split, inputs, targets, initial in _splits(task):
+                y0 = self.network.initial_state(inputs.shape[1], initial)
+                outputs, _ = self.network(inputs, y0, connectivity=mask)
+                scores[split + suffix] = (outputs, pattern_errors(outputs, targets, task.dt))
+        return scores
+
     def adjusts_gradient(self) -> bool:
         return bool(self.config.l1 or self.config.l2 or self.config.clip_norm is not None)
 
@@ -434,17 +453,94 @@ class Run:
         return summary
 
 
+def _splits(task: SequenceTask) -> tuple:
+    """(split, inputs, targets, initial outputs) of the training and the test set."""
+    return (("train", task.train_inputs, task.train_targets, task.train_initial_outputs),
+            ("test", task.test_inputs, task.test_targets, task.test_initial_outputs))
+
+
+def _progress_bar(desc: str, start_epoch: int, epochs: int, progress: bool):
+    """The epochs start_epoch..epochs - 1, iterated through a tqdm bar (shown if ``progress``)."""
+    return tqdm(range(start_epoch, epochs), disable=not progress, unit="epoch", desc=desc,
+                initial=start_epoch, total=epochs)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training: ``epoch`` reached, ``checkpoint_epoch`` the newest epoch every run can
+    resume from."""
+
+    def __init__(self, epoch: int, checkpoint_epoch: int):
+        super().__init__(epoch, checkpoint_epoch)
+        self.epoch, self.checkpoint_epoch = epoch, checkpoint_epoch
+
+
+@contextlib.contextmanager
+def _interrupted_as_training_interrupted(runs: list[Run], bar):
+    """Ctrl-C in the block closes the bar and the runs' event files and raises :class:`TrainingInterrupted`."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        bar.close()
+        for run in runs:
+            run.writer.close()
+        raise TrainingInterrupted(max(run.epoch for run in runs),
+                                  min(run.checkpoint_epoch for run in runs)) from None
+
+
+def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: bool = True,
+        resume: bool = False) -> dict:
+    """Train a network on ``task`` as ``config`` says; return the summary written to ``logdir``.
+
+    Every epoch is one forward and backward pass over all training patterns as one batch and
+    one optimizer step (docs/figure8.md#epoch); every ``eval_every`` epochs both sets are scored,
+    every ``checkpoint_every`` epochs a checkpoint is written.  ``resume`` continues from the
+    checkpoint in ``logdir``; Ctrl-C raises :class:`TrainingInterrupted`.
+    :func:`fit_population` takes the same steps for K networks at once, and each of them ends
+    bitwise where this loop ends it.
+    """
+    task = task.to(config.device, getattr(torch, config.dtype))
+    run = Run(config, task, logdir, resume)
+    network, optimizer, objective = run.network, run.optimizer, OBJECTIVES[config.loss]
+    y0 = network.initial_state(task.train_inputs.shape[1], task.train_initial_outputs)
+    if run.start_epoch == 0:
+        run.record_untrained(run.scores(task))
+    started = time.perf_counter() - run.elapsed
+    bar = _progress_bar(task.name, run.start_epoch, config.epochs, progress)
+    with _interrupted_as_training_interrupted([run], bar):
+        for epoch in bar:
+            if run.stopped:
+                break
+            connectivity = run.training_mask(epoch)  # dropout (3.8), or None
+            outputs, _ = network(task.train_inputs, y0, connectivity=connectivity)
+            loss = objective(outputs, task.train_targets, task.dt).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            error = loss.item()
+            run.epoch = done = epoch + 1
+            run.check_divergence(error, epoch)
+            if run.stopped:  # no step from a diverged error
+                break
+            run.adjust_gradient(task.train_inputs.shape[0])  # penalties (3.16), (3.18), clipping
+            with run.keep_cut_off(connectivity):
+                optimizer.step(lambda: error)  # the closure value: delta-bar-delta reads it; τ is projected (3.9)
+            if done % config.eval_every == 0 or done == config.epochs:
+                run.record(done, error, run.scores(task), task)
+                if not run.stopped:
+                    bar.set_postfix(train=f"{run.train_error:.4f}", test=f"{run.test_error:.4f}")
+            if done % config.checkpoint_every == 0 and not run.stopped:
+                run.writer.flush()
+                run.save_checkpoint(done, time.perf_counter() - started)
+    return run.finish(time.perf_counter() - started, 1)
+
+
 @torch.no_grad()
 def population_scores(population: Population, runs: list[Run], positions: list[int],
                       task: SequenceTask) -> list[dict]:
-    """The outputs and per-pattern errors (2.16) of the runs at ``positions`` on both sets, for each
-    evaluation mask."""
+    """:meth:`Run.scores` of the runs at ``positions``, in one batched call per mask and set."""
     scores = [{} for _ in positions]
     for suffix in runs[positions[0]].evaluation_masks:
         masks = [runs[position].evaluation_masks[suffix] for position in positions]
-        for split, inputs, targets, initial in (
-                ("train", task.train_inputs, task.train_targets, task.train_initial_outputs),
-                ("test", task.test_inputs, task.test_targets, task.test_initial_outputs)):
+        for split, inputs, targets, initial in _splits(task):
             outputs = population.outputs(positions, inputs, initial, masks)
             errors = pattern_errors(outputs, targets.unsqueeze(1), task.dt)  # (K, B)
             for k, run_scores in enumerate(scores):
@@ -456,14 +552,16 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
                    progress: bool = True, resume: bool | list[bool] = False) -> list[dict]:
     """Train one network per config on ``task``, together; return the summaries written to ``logdirs``.
 
-    ``resume`` (one for all, or one per run) continues a run from its ``checkpoint.pt``; a run
-    not resumed starts at epoch 0 in a folder that holds no checkpoint.  Each folder is locked
-    (:class:`~leakyrnn.checkpoint.FolderLock`) while its run trains.  Ctrl-C raises
-    :class:`TrainingInterrupted`.
+    Each run takes :func:`fit`'s steps, and the K runs take each of them in one batched call
+    (:class:`~leakyrnn.population.Population`): one forward, one backward, one step per kind
+    of optimizer.  ``resume`` (one for all, or one per run) continues a run from its
+    ``checkpoint.pt``; a run not resumed starts at epoch 0 in a folder that holds no checkpoint.
+    Each folder is locked (:class:`~leakyrnn.checkpoint.FolderLock`) while its run trains.
+    Ctrl-C raises :class:`TrainingInterrupted`.
 
     The configs must agree on :meth:`TrainConfig.shape_key` (size, activation, dt, …);
     learning constants, optimizers and their settings, regularisation, dropout and
-    seeds may differ.  Each run ends exactly as it would alone (to float64 round-off).
+    seeds may differ.  Each run ends bitwise where :func:`fit` ends it.
     """
     if len({config.shape_key() for config in configs}) != 1:
         raise ValueError("runs trained as one population must share task, epochs, activation, hidden, "
@@ -482,39 +580,20 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
             run.lock.release()
         raise
     population = Population([run.network for run in runs], [run.optimizer for run in runs])
-    objective = pattern_cross_entropies if config.loss == "xent" else pattern_errors
-    n_steps = task.train_inputs.shape[0]
-    start_epoch = min(run.start_epoch for run in runs)
     fresh = [position for position, run in enumerate(runs) if run.start_epoch == 0]
     for position, scores in zip(fresh, population_scores(population, runs, fresh, task) if fresh else []):
         runs[position].record_untrained(scores)
     started = time.perf_counter() - max(run.elapsed for run in runs)
-    bar = tqdm(range(start_epoch, config.epochs), disable=not progress, unit="epoch",
-               desc=task.name if len(runs) == 1 else f"{task.name} x{len(runs)}",
-               initial=start_epoch, total=config.epochs)
-    try:
-        _train(runs, population, task, objective, n_steps, started, bar)
-    except KeyboardInterrupt:
-        bar.close()
-        for run in runs:
-            run.writer.close()
-        raise TrainingInterrupted(max(run.epoch for run in runs),
-                                  min(run.checkpoint_epoch for run in runs)) from None
+    bar = _progress_bar(task.name if len(runs) == 1 else f"{task.name} x{len(runs)}",
+                        min(run.start_epoch for run in runs), config.epochs, progress)
+    with _interrupted_as_training_interrupted(runs, bar):
+        _train(runs, population, task, OBJECTIVES[config.loss], started, bar)
     wall_time = time.perf_counter() - started
     return [run.finish(wall_time, len(runs)) for run in runs]
 
 
-class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C during training: ``epoch`` reached, ``checkpoint_epoch`` the newest epoch every run can
-    resume from."""
-
-    def __init__(self, epoch: int, checkpoint_epoch: int):
-        super().__init__(epoch, checkpoint_epoch)
-        self.epoch, self.checkpoint_epoch = epoch, checkpoint_epoch
-
-
-def _train(runs: list[Run], population: Population, task: SequenceTask, objective, n_steps: int,
-           started: float, bar) -> None:
+def _train(runs: list[Run], population: Population, task: SequenceTask, objective, started: float,
+           bar) -> None:
     """The epochs of :func:`fit_population` (``bar`` iterates them)."""
     config = runs[0].config
     for epoch in bar:
@@ -537,12 +616,11 @@ def _train(runs: list[Run], population: Population, task: SequenceTask, objectiv
                     continue
                 if run.adjusts_gradient():
                     population.hand_gradient(position)
-                    run.adjust_gradient(n_steps)
-                if connectivity is not None:  # what dropout cut off stays as it was
-                    frozen.enter_context(keep_frozen(connectivity, run.network.W, run.network.tau))
+                    run.adjust_gradient(task.train_inputs.shape[0])
+                frozen.enter_context(run.keep_cut_off(connectivity))
                 stepping.append(position)
                 errors.append(loss)
-            population.step(stepping, errors)  # the closure value: delta-bar-delta reads it
+            population.step(stepping, errors)
         if done % config.eval_every == 0 or done == config.epochs:
             loss_of = dict(zip(active, values))
             scored = [position for position in active if not runs[position].stopped]
@@ -555,9 +633,3 @@ def _train(runs: list[Run], population: Population, task: SequenceTask, objectiv
                 if not run.stopped:
                     run.writer.flush()
                     run.save_checkpoint(done, time.perf_counter() - started)
-
-
-def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: bool = True,
-        resume: bool = False) -> dict:
-    """Train a network on ``task`` as ``config`` says; return the summary written to ``logdir``."""
-    return fit_population([config], task, [logdir], progress, resume)[0]

@@ -90,16 +90,15 @@ QUICK = ["--epochs", "40", "--eval-every", "10", "--checkpoint-every", "20", "--
 
 
 def interrupt_at(monkeypatch, epoch: int):
-    """Ctrl-C as the population is about to take the step of epoch ``epoch`` (1-based), once."""
-    step, calls = training.Population.step, {"n": 0}
+    """Ctrl-C as the runs are about to take the step of epoch ``epoch`` (1-based), once."""
+    check = training.Run.check_divergence  # called by every run each epoch, before its step
 
-    def stepping(self, *args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == epoch:
-            monkeypatch.setattr(training.Population, "step", step)
+    def checking(self, loss, zero_based_epoch):
+        if zero_based_epoch + 1 == epoch:
+            monkeypatch.setattr(training.Run, "check_divergence", check)
             raise KeyboardInterrupt
-        return step(self, *args, **kwargs)
-    monkeypatch.setattr(training.Population, "step", stepping)
+        return check(self, loss, zero_based_epoch)
+    monkeypatch.setattr(training.Run, "check_divergence", checking)
 
 
 def main(argv, capsys):
