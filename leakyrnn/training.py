@@ -536,15 +536,19 @@ def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: b
 @torch.no_grad()
 def population_scores(population: Population, runs: list[Run], positions: list[int],
                       task: SequenceTask) -> list[dict]:
-    """:meth:`Run.scores` of the runs at ``positions``, in one batched call per mask and set."""
+    """:meth:`Run.scores` of the runs at ``positions``, in one batched call per mask and set (a mask that
+    only some runs have, such as group dropout's halves, scores those runs)."""
     scores = [{} for _ in positions]
-    for suffix in runs[positions[0]].evaluation_masks:
-        masks = [runs[position].evaluation_masks[suffix] for position in positions]
+    suffixes = dict.fromkeys(suffix for position in positions for suffix in runs[position].evaluation_masks)
+    for suffix in suffixes:
+        members = [k for k, position in enumerate(positions) if suffix in runs[position].evaluation_masks]
+        scored = [positions[k] for k in members]
+        masks = [runs[position].evaluation_masks[suffix] for position in scored]
         for split, inputs, targets, initial in _splits(task):
-            outputs = population.outputs(positions, inputs, initial, masks)
-            errors = pattern_errors(outputs, targets.unsqueeze(1), task.dt)  # (K, B)
-            for k, run_scores in enumerate(scores):
-                run_scores[split + suffix] = (outputs[:, k], errors[k])
+            outputs = population.outputs(scored, inputs, initial, masks)
+            errors = pattern_errors(outputs, targets.unsqueeze(1), task.dt)  # (K', B)
+            for row, k in enumerate(members):
+                scores[k][split + suffix] = (outputs[:, row], errors[row])
     return scores
 
 

@@ -16,24 +16,37 @@ CONFIGS = [
     TrainConfig(epochs=40, lr=0.3, tau_min=0.5, eval_every=10, seed=3, dropout="random:0.2"),
     TrainConfig(epochs=40, lr=0.01, tau_min=1.0, eval_every=10, seed=5, optimizer="adam"),  # steps alone
     TrainConfig(epochs=40, lr=0.3, tau_min=1.0, eval_every=10, seed=6, clip_norm=0.05, l1=0.01),
+    TrainConfig(epochs=40, lr=0.3, tau_min=1.0, eval_every=10, seed=7, dropout="groups"),
     TrainConfig(epochs=40, lr=50.0, tau_min=1.0, eval_every=10, seed=4, divergence_factor=2.0),  # diverges
 ]
 
 
-def test_population_equals_one_by_one(tmp_path):
+def assert_population_equals_one_by_one(configs, tmp_path):
+    """fit_population's runs end where fit's one-network loop ends each of them, bitwise."""
     task = figure8_task()
-    together = fit_population(CONFIGS, task, [tmp_path / f"pop{k}" for k in range(len(CONFIGS))],
+    together = fit_population(configs, task, [tmp_path / f"pop{k}" for k in range(len(configs))],
                               progress=False)
-    for k, (config, summary) in enumerate(zip(CONFIGS, together)):
+    for k, (config, summary) in enumerate(zip(configs, together)):
         alone = fit(config, task, tmp_path / f"alone{k}", progress=False)
-        for key in ("final_train_error", "best_test_error", "epochs_run", "diverged"):
+        for key in ("final_train_error", "best_test_error", "epochs_run", "diverged", "final_errors"):
             assert repr(summary[key]) == repr(alone[key]), (k, key)  # repr: nan equals nan
-        mine = torch.load(tmp_path / f"pop{k}" / "checkpoint.pt", weights_only=True)["model"]
-        theirs = torch.load(tmp_path / f"alone{k}" / "checkpoint.pt", weights_only=True)["model"]
-        for name in theirs:
-            torch.testing.assert_close(mine[name], theirs[name], rtol=0, atol=0)
+        mine = torch.load(tmp_path / f"pop{k}" / "checkpoint.pt", weights_only=True)
+        theirs = torch.load(tmp_path / f"alone{k}" / "checkpoint.pt", weights_only=True)
+        for part in ("model", "best_model"):
+            for name in theirs[part]:
+                torch.testing.assert_close(mine[part][name], theirs[part][name], rtol=0, atol=0)
+    return together
+
+
+def test_population_equals_one_by_one(tmp_path):
+    together = assert_population_equals_one_by_one(CONFIGS, tmp_path)
     assert together[-1]["diverged"] and not any(s["diverged"] for s in together[:-1])
     assert together[-1]["epochs_run"] < 40
+
+
+def test_a_cross_entropy_population_equals_one_by_one(tmp_path):
+    assert_population_equals_one_by_one([TrainConfig(epochs=20, lr=0.3, tau_min=1.0, seed=seed, loss="xent",
+                                                     plot_every=0) for seed in (0, 1)], tmp_path)
 
 
 def test_population_outputs_equal_each_networks_own():
