@@ -282,10 +282,10 @@ class LeakyRNN(nn.Module):
         The recursion runs with :func:`effective_weight` (``connectivity`` a dropout mask that broadcasts
         against ``weight``, in its dtype) and :func:`effective_tau`.
         """
-        return leaky_integrator(effective_weight(weight, self.trainable_neurons, connectivity),
-                                effective_tau(tau, self.trainable_neurons), inputs, y0, self.dt, self.activation,
-                                self.grad_threshold, output_start=output_start, return_final=return_final,
-                                segment_length=self.segment_length)
+        trainable = self.trainable_neurons
+        return leaky_integrator(effective_weight(weight, trainable, connectivity), effective_tau(tau, trainable),
+                                inputs, y0, self.dt, self.activation, self.grad_threshold, output_start=output_start,
+                                return_final=return_final, segment_length=self.segment_length)
 
     def _caller_layout(self, time_major: torch.Tensor, unbatched: bool) -> torch.Tensor:
         if unbatched:
