@@ -250,9 +250,33 @@ def test_exp_within_one_and_a_half_ulp_of_numpy():
     x = np.concatenate([generator.standard_normal(20000) * 5, generator.uniform(-709, 745, 20000),
                         np.linspace(-0.7, 0.7, 2001), [-709.7, 745.0, 744.4, 708.3]])
     out = np.empty_like(x)
-    kernels._exp_neg(x, out, np.empty((2, x.size), dtype=np.int64))
+    kernels._exp_neg(x, out, np.empty((2, x.size)))
     expected = np.exp(-x)
     assert np.all(np.abs(out - expected) <= 1.5 * np.spacing(expected))
+
+
+def test_float32_exp_within_one_and_a_half_ulp():
+    """The float32 exp (computed in float32) against float64's exp rounded to float32, over the whole
+    float32 range: overflow to inf above 88.72, subnormal results down to 2^-149, 0 below -103.97."""
+    import numpy as np
+
+    kernels._kernels()
+    generator = np.random.default_rng(1)
+    x = np.concatenate([generator.standard_normal(20000) * 5, generator.uniform(-88.8, 104.5, 20000),
+                        np.linspace(-0.7, 0.7, 2001), [-88.8, -88.72, -88.7, 87.3, 103.2, 103.97, 104.0, 1e30,
+                                                       -1e30, np.inf, -np.inf]]).astype(np.float32)
+    out = np.empty_like(x)
+    kernels._exp_neg(x, out, np.empty((2, x.size), dtype=np.float32))
+    with np.errstate(over="ignore"):
+        expected = np.exp(-x.astype(np.float64)).astype(np.float32)
+    finite = np.isfinite(expected)
+    assert np.array_equal(out[~finite], expected[~finite])
+    error = np.abs(out[finite].astype(np.float64) - expected[finite])
+    assert np.all(error <= 1.5 * np.spacing(expected[finite]).astype(np.float64))
+    assert np.any(expected == 0) and np.any((expected > 0) & (expected < np.finfo(np.float32).tiny))
+    nan = np.array([np.nan], dtype=np.float32)
+    kernels._exp_neg(nan, out[:1], np.empty((2, 1), dtype=np.float32))
+    assert np.isnan(out[0])
 
 
 def test_import_does_not_compile():

@@ -58,10 +58,29 @@ def _bind_everywhere(function, compiled) -> None:
                     setattr(module, attribute, compiled)
 
 
+def _typed_by_dtype() -> None:
+    """The helpers that pick by the float type at compile time: :func:`~.elementwise._exp_constants`
+    (the constants of that type, as one constant of the machine code) and
+    :func:`~.elementwise._as_integers` (the view as the integers of that width)."""
+    from numba.extending import overload
+    from numba.np.numpy_support import as_dtype
+
+    @overload(elementwise._exp_constants)
+    def _exp_constants(like):
+        constants = elementwise._EXP_CONSTANTS[as_dtype(like.dtype)]
+        return lambda like: constants
+
+    @overload(elementwise._as_integers)
+    def _as_integers(array):
+        integer = elementwise._INTEGERS[as_dtype(array.dtype)]
+        return lambda array: array.view(integer)
+
+
 def _compile() -> None:
     import numba
 
     blas.bind()
+    _typed_by_dtype()
     for module in (rnn_loops, sys.modules[__name__]):
         module.prange = numba.prange
     for module, names in _HELPERS:

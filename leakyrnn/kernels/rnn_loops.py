@@ -33,8 +33,10 @@ def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, si
     steps, batch, n_input = inputs.shape
     n = weight_t.shape[0]
     size = batch * n
-    drive = np.empty(size, dtype=np.float64)
-    bits = np.empty((2, size), dtype=np.int64)
+    real = states.dtype.type  # every number in the loop is of this type
+    one, half, gain = real(1.0), real(0.5), real(scale)
+    drive = np.empty(size, dtype=states.dtype)
+    scratch = np.empty((2, size), dtype=states.dtype)
     a_flat = _tile(a, batch, states.dtype)
     external = np.zeros(size, dtype=states.dtype)  # I(k) on the input neurons, 0 elsewhere
     states_flat = states.reshape((steps + 1, size))
@@ -50,22 +52,22 @@ def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, si
             for i in range(n_input):
                 external[b * n + i] = inputs[k, b, i]
         if store_sigmoid:
-            _exp_neg(pre_flat[row], drive, bits)
+            _exp_neg(pre_flat[row], drive, scratch)
             for m in range(size):
-                s = 1.0 / (1.0 + drive[m])
+                s = one / (one + drive[m])
                 sigmoid_flat[k, m] = s
-                drive[m] = scale * s
+                drive[m] = gain * s
         else:
-            _sigma(pre_flat[row], drive, drive, code, scale, bits, False)
+            _sigma(pre_flat[row], drive, drive, code, gain, scratch, False)
         for m in range(size):
             d = drive[m] + external[m]  # + 0.0 is exact off the input neurons
             am = a_flat[m]
             ym = states_flat[k, m]
             diff = d - ym
-            if abs(am) < 0.5:  # torch.lerp's two-sided formula
+            if abs(am) < half:  # torch.lerp's two-sided formula
                 states_flat[k + 1, m] = ym + am * diff
             else:
-                states_flat[k + 1, m] = d - diff * (1.0 - am)
+                states_flat[k + 1, m] = d - diff * (one - am)
 
 
 def _forward_loop(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
@@ -92,13 +94,15 @@ def _backward_network(weight, a, inputs, states, pre_activations, sigmoid, have_
     steps, batch, n_input = inputs.shape
     n = weight.shape[0]
     size = batch * n
+    real = z.dtype.type  # every number in the loop is of this type
+    one, gain, limit = real(1.0), real(scale), real(threshold)  # limit: (4.9)'s threshold
     a_flat = _tile(a, batch, z.dtype)
-    one_minus_a_flat = _tile(1.0 - a, batch, z.dtype)
-    grad_a_flat = np.zeros(size, dtype=np.float64)
+    one_minus_a_flat = _tile(one - a, batch, z.dtype)
+    grad_a_flat = np.zeros(size, dtype=z.dtype)
     external = np.zeros(size, dtype=z.dtype)  # I(k) on the input neurons, 0 elsewhere
-    sig = np.empty(size, dtype=np.float64)
-    dsig = np.empty(size, dtype=np.float64)
-    bits = np.empty((2, size), dtype=np.int64)
+    sig = np.empty(size, dtype=z.dtype)
+    dsig = np.empty(size, dtype=z.dtype)
+    scratch = np.empty((2, size), dtype=z.dtype)
     z_flat = z.reshape(size)
     block = np.empty((chunk, batch, n), dtype=z.dtype)  # δ of the current block of steps
     block_flat = block.reshape((chunk, size))
@@ -121,7 +125,7 @@ def _backward_network(weight, a, inputs, states, pre_activations, sigmoid, have_
                 for i in range(output_start, n):
                     z[b, i] += grad_outputs[k, b, i - output_start]
         if use_threshold:
-            _normalise_rows(z, threshold)
+            _normalise_rows(z, limit)
         for b in range(batch):
             for i in range(n_input):
                 external[b * n + i] = inputs[k, b, i]
@@ -134,11 +138,11 @@ def _backward_network(weight, a, inputs, states, pre_activations, sigmoid, have_
         if have_sigmoid:  # σ = gain · s, σ' = gain · s (1 - s)
             s_in = sigmoid_flat[k]
             for m in range(size):
-                sig[m] = scale * s_in[m]
+                sig[m] = gain * s_in[m]
             for m in range(size):
-                dsig[m] = sig[m] * (1.0 - s_in[m])
+                dsig[m] = sig[m] * (one - s_in[m])
         else:
-            _sigma(pre_flat[k], sig, dsig, code, scale, bits, True)
+            _sigma(pre_flat[k], sig, dsig, code, gain, scratch, True)
         for m in range(size):  # δ(k) = a ⊙ σ'(x(k)) ⊙ z(k+1)
             delta[m] = z_flat[m] * (a_flat[m] * dsig[m])
         for m in range(size):  # ∂L/∂a += z(k+1) ⊙ (σ(x(k)) + I(k) - y(k))
@@ -153,9 +157,9 @@ def _backward_network(weight, a, inputs, states, pre_activations, sigmoid, have_
             _gemm(block_dims if full else last_dims, block_scalars if full else last_scalars,
                   block.ctypes.data, states.ctypes.data + first * step_bytes, grad_weight.ctypes.data)
     if use_threshold and normalise_initial:
-        _normalise_rows(z, threshold)
+        _normalise_rows(z, limit)
     for i in range(n):  # (2.21)
-        total = 0.0
+        total = real(0.0)
         for b in range(batch):
             total += grad_a_flat[b * n + i]
         grad_a[i] = total
