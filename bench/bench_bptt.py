@@ -5,16 +5,21 @@ backward):
 
 - plain autograd through a Python loop  (leakyrnn.reference.leaky_integrator_autograd), float64
 - leakyrnn with the torch loops          (LeakyRNN, kernels switched off), float64
-- leakyrnn with the compiled kernels     (LeakyRNN), float64
-- leaky_integrator() with the kernels    (the functional call, without LeakyRNN's bookkeeping)
+- leakyrnn with the compiled kernels     (LeakyRNN), float64 and float32 (the same weights)
+- leaky_integrator() with the kernels    (the functional call, without LeakyRNN's bookkeeping), float64
+                                         and float32
 - the same with the kernels dispatched as the custom operators torch.ops.leakyrnn.* (what
   torch.compile, export and torch.func run; eager calls skip the dispatcher)
 - torch.nn.RNN of the same size          (hidden_size = N, input_size = n_input, tanh), float32 and float64
 
-at the figure-8 size (3 in, 30 hidden, 2 out: N = 35, B = 8, T = 640) and the biped size
-(2 in, 10 hidden, 4 out: N = 16, B = 8, T = 500).  The variants take turns within every
-repeat (so load from other processes hits them alike); the table shows the median over
-the repeats, and every variant's time relative to the kernel.
+at the figure-8 size (3 in, 30 hidden, 2 out: N = 35, B = 8, T = 640), the biped size
+(2 in, 10 hidden, 4 out: N = 16, B = 8, T = 500) and the chapter-4 network (the same
+sizes with rectifiers, T = 999 and the error-gradient threshold 10).  The variants take
+turns within every repeat (so load from other processes hits them alike); the table shows
+the median over the repeats, and every variant's time relative to the kernel.  Below each
+table: float32's time over float64's, and the arithmetic limit, the 6 B N² flop of a
+step's three (B, N) x (N, N) products over the peak of one core (a 512 x 512 x 512
+torch.mm on one thread, the fastest of 10, in each dtype).
 
 A batch section: K (default 24) figure-8 networks (different W and τ, the same patterns) trained
 as one batch, i.e. one leaky_integrator() call with weight (K, N, N), against K sequential
@@ -30,7 +35,9 @@ cuDNN nn.RNN, float32, and a float64 gradcheck of leaky_integrator on CUDA.
 from __future__ import annotations
 
 import argparse
+import copy
 import gc
+import math
 import os
 import platform
 import random
@@ -46,9 +53,10 @@ from leakyrnn import LeakyRNN, kernels, leaky_integrator  # noqa: E402
 from leakyrnn.engine import kernel_loops  # noqa: E402
 from leakyrnn.reference import leaky_integrator_autograd  # noqa: E402
 
-SIZES = [  # name, n_input, n_hidden, n_output, batch, steps, dt
-    ("figure 8", 3, 30, 2, 8, 640, 1.0),
-    ("biped", 2, 10, 4, 8, 500, 0.01),
+SIZES = [  # name, n_input, n_hidden, n_output, batch, steps, dt, activation, grad_threshold
+    ("figure 8", 3, 30, 2, 8, 640, 1.0, "sigmoid", None),
+    ("biped", 2, 10, 4, 8, 500, 0.01, "sigmoid", None),
+    ("chapter 4", 2, 10, 4, 8, 999, 0.01, "relu", 10.0),
 ]
 
 
@@ -67,19 +75,22 @@ def _mse(outputs, targets):
     return (outputs - targets).square().mean()
 
 
-def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
+def make_variants(n_input, n_hidden, n_output, batch, steps, dt, activation="sigmoid", grad_threshold=None,
+                  device="cpu"):
     """name -> a callable doing one forward + backward (gradients zeroed first, untimed)."""
     generator = torch.Generator().manual_seed(0)
     n = n_input + n_hidden + n_output
     inputs = torch.randn(steps, batch, n_input, generator=generator, dtype=torch.float64)
     targets = torch.rand(steps, batch, n_output, generator=generator, dtype=torch.float64)
-    net = LeakyRNN(n_input, n_hidden, n_output, dt=dt, tau_init=2 * dt if dt < 1 else 1.0,
-                   tau_min=min(0.05, dt), generator=torch.Generator().manual_seed(1),
-                   dtype=torch.float64, device=device)
+    net = LeakyRNN(n_input, n_hidden, n_output, dt=dt, activation=activation, tau_init=2 * dt if dt < 1 else 1.0,
+                   tau_min=min(0.05, dt), grad_threshold=grad_threshold,
+                   generator=torch.Generator().manual_seed(1), dtype=torch.float64, device=device)
+    net32 = copy.deepcopy(net).float()
     inputs, targets = inputs.to(device), targets.to(device)
+    inputs32, targets32 = inputs.float(), targets.float()
     outputs = net.output_slice
 
-    def leakyrnn_step():
+    def leakyrnn_step(net=net, inputs=inputs, targets=targets):
         net.zero_grad(set_to_none=True)
         prediction, _ = net(inputs)
         _mse(prediction, targets).backward()
@@ -87,15 +98,21 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
     def kernel():
         with_kernels(True, leakyrnn_step)
 
+    def kernel32():
+        with_kernels(True, lambda: leakyrnn_step(net32, inputs32, targets32))
+
     def torch_loop():
         with_kernels(False, leakyrnn_step)
 
-    def functional_kernel():
+    def functional_kernel(net=net, inputs=inputs, targets=targets):
         net.zero_grad(set_to_none=True)
         y0 = net.initial_state(batch)
         prediction = leaky_integrator(net.effective_weight(), net.effective_tau(), inputs, y0, dt,
-                                      net.activation, output_start=outputs.start)
+                                      net.activation, net.grad_threshold, output_start=outputs.start)
         _mse(prediction, targets).backward()
+
+    def functional_kernel32():
+        functional_kernel(net32, inputs32, targets32)
 
     def through_operators():  # the same call, with the compiled loops dispatched as torch.ops.leakyrnn.*
         direct, kernel_loops.direct = kernel_loops.direct, lambda *tensors: False
@@ -108,7 +125,7 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
         net.zero_grad(set_to_none=True)
         y0 = net.initial_state(batch)
         states = leaky_integrator_autograd(net.effective_weight(), net.effective_tau(), inputs,
-                                           y0, dt, net.activation)
+                                           y0, dt, net.activation, net.grad_threshold)
         _mse(states[..., outputs], targets).backward()
 
     def rnn_variant(dtype):
@@ -125,7 +142,9 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, device="cpu"):
         "plain autograd (Python loop), f64": autograd,
         "leakyrnn, torch loop, f64": torch_loop,
         "leakyrnn, kernel, f64": kernel,
+        "leakyrnn, kernel, f32": kernel32,
         "leaky_integrator(), kernel, f64": functional_kernel,
+        "leaky_integrator(), kernel, f32": functional_kernel32,
         "  the same through torch.ops, f64": through_operators,
         "torch.nn.RNN, f32": rnn_variant(torch.float32),
         "torch.nn.RNN, f64": rnn_variant(torch.float64),
@@ -187,23 +206,44 @@ def _take_turns(variants, calls, repeats, synchronize, samples):
             samples[name].append((time.perf_counter() - start) / calls[name])
 
 
+def peak_flops(dtype, size=512, repeats=10):
+    """Flop per second of one core: a (size x size) @ (size x size) torch.mm, the fastest of ``repeats``."""
+    generator = torch.Generator().manual_seed(0)
+    a = torch.rand(size, size, generator=generator, dtype=dtype)
+    b = torch.rand(size, size, generator=generator, dtype=dtype)
+    torch.mm(a, b)
+    fastest = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        torch.mm(a, b)
+        fastest = min(fastest, time.perf_counter() - start)
+    return 2 * size ** 3 / fastest
+
+
+KERNEL_PAIRS = {"LeakyRNN": ("leakyrnn, kernel, f64", "leakyrnn, kernel, f32"),
+                "leaky_integrator()": ("leaky_integrator(), kernel, f64", "leaky_integrator(), kernel, f32")}
+
+
 def cpu_section(args):
     reference = "leakyrnn, kernel, f64"
     results = {}
+    peaks = {dtype: peak_flops(dtype) for dtype in (torch.float64, torch.float32)}
     for size in SIZES:
-        label, n_input, n_hidden, n_output, batch, steps, dt = size
+        label, n_input, n_hidden, n_output, batch, steps, dt, activation, grad_threshold = size
         n = n_input + n_hidden + n_output
-        variants = make_variants(n_input, n_hidden, n_output, batch, steps, dt)
+        variants = make_variants(n_input, n_hidden, n_output, batch, steps, dt, activation, grad_threshold)
         if not kernels.supports(torch.zeros(1, 1, dtype=torch.float64), LeakyRNN(1, 1, 1, dt=1).activation):
-            variants.pop(reference)
-            variants.pop("leaky_integrator(), kernel, f64")
+            for pair in KERNEL_PAIRS.values():
+                for name in pair:
+                    variants.pop(name)
             variants.pop("  the same through torch.ops, f64")
         start = time.perf_counter()
         times = measure(variants, args.repeats)
         elapsed = time.perf_counter() - start
         results[label] = times
-        print(f"\n{label}: N = {n} ({n_input} in, {n_hidden} hidden, {n_output} out), B = {batch}, "
-              f"T = {steps}, dt = {dt:g}   [{args.repeats} repeats, {elapsed:.0f} s]")
+        threshold = "" if grad_threshold is None else f", threshold {grad_threshold:g}"
+        print(f"\n{label}: N = {n} ({n_input} in, {n_hidden} hidden, {n_output} out, {activation}{threshold}), "
+              f"B = {batch}, T = {steps}, dt = {dt:g}   [{args.repeats} repeats, {elapsed:.0f} s]")
         base = times.get(reference)
         print(f"  {'variant':38s} {'µs/step':>9s} {'x kernel':>9s}")
         for name, seconds in times.items():
@@ -217,6 +257,13 @@ def cpu_section(args):
                   f"{times['plain autograd (Python loop), f64'] / seconds:.1f}x over plain autograd "
                   f"(target >= 20), {times['torch.nn.RNN, f32'] / seconds:.1f}x over nn.RNN f32 and "
                   f"{times['torch.nn.RNN, f64'] / seconds:.1f}x over nn.RNN f64 (target >= 5)")
+        if base:
+            ratios = ", ".join(f"{face} {times[f32] / times[f64]:.2f}" for face, (f64, f32) in KERNEL_PAIRS.items())
+            print(f"  float32 / float64 time, kernels: {ratios} (target <= 0.65)")
+        flop = 6 * batch * n * n
+        limits = ", ".join(f"{str(dtype)[6:]} {flop / peak * 1e6:.3f} µs ({peak / 1e9:.0f} Gflop/s)"
+                           for dtype, peak in peaks.items())
+        print(f"  arithmetic limit, 6 B N² = {flop} flop per step at one core's peak: {limits}")
     return results
 
 
