@@ -20,8 +20,8 @@ from .switches import lock, state
 
 # Helpers inlined into their callers (numba IR level), so that the arrays they take cost
 # no reference counting per call inside the time loops.
-_INLINE = ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_gemm")
-_HELPERS = ((elementwise, ("_exp_neg", "_sigma", "_normalise", "_normalise_rows", "_tile")),
+_INLINE = ("_exp_neg", "_sigma", "_normalise_rows", "_gemm", "_prefetch_rows")
+_HELPERS = ((elementwise, ("_exp_neg", "_sigma", "_normalise_rows", "_tile")),
             (blas, ("_gemm_args", "_gemm")),
             (rnn_loops, rnn_loops.HELPERS))
 _LOOPS = ((rnn_loops, rnn_loops.LOOPS), (loss_loops, loss_loops.LOOPS))
@@ -76,11 +76,34 @@ def _typed_by_dtype() -> None:
         return lambda array: array.view(integer)
 
 
+def _prefetch() -> None:
+    """:func:`~.rnn_loops._prefetch` as LLVM's ``llvm.prefetch`` (a read, kept in every cache level)."""
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic, overload
+
+    @intrinsic
+    def llvm_prefetch(typingctx, address):
+        def codegen(context, builder, signature, args):
+            pointer = builder.inttoptr(args[0], ir.IntType(8).as_pointer())
+            flag = ir.IntType(32)
+            function = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(ir.VoidType(), [pointer.type, flag, flag, flag]), "llvm.prefetch.p0")
+            builder.call(function, [pointer, flag(0), flag(3), flag(1)])  # read, high locality, data
+            return context.get_dummy_value()
+        return types.void(types.intp), codegen
+
+    @overload(rnn_loops._prefetch)
+    def _prefetch(address):
+        return lambda address: llvm_prefetch(address)
+
+
 def _compile() -> None:
     import numba
 
     blas.bind()
     _typed_by_dtype()
+    _prefetch()
     for module in (rnn_loops, sys.modules[__name__]):
         module.prange = numba.prange
     for module, names in _HELPERS:

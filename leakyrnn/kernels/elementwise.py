@@ -123,22 +123,24 @@ def _sigma(x, sig, dsig, code, scale, scratch, derivative):
                 dsig[m] = one if x[m] > zero else zero
 
 
-def _normalise(z, threshold):
-    """(4.9) on one pattern: z ← z · min(threshold / ‖z‖, 1) (NaN propagates as in torch.clamp);
-    ``threshold`` of z's dtype."""
-    size = z.shape[0]
-    total = z.dtype.type(0.0)
+def _normalise_rows(z, threshold, norms):
+    """(4.9) on every pattern (row) of z (B, N): z_b ← z_b · min(threshold / ‖z_b‖, 1), NaN
+    propagating as in torch.clamp; ``threshold`` of z's dtype, ``norms`` a (B,) scratch of it.
+
+    The B sums of squares run side by side (independent chains the CPU overlaps), each
+    in its row's order i = 0 .. N-1, as one row alone would sum them.
+    """
+    batch, size = z.shape
+    for b in range(batch):
+        norms[b] = 0.0
     for i in range(size):
-        total += z[i] * z[i]
-    factor = threshold / math.sqrt(total)
-    if not factor >= 1.0:
-        for i in range(size):
-            z[i] *= factor
-
-
-def _normalise_rows(z, threshold):
-    for b in range(z.shape[0]):
-        _normalise(z[b], threshold)
+        for b in range(batch):
+            norms[b] += z[b, i] * z[b, i]
+    for b in range(batch):
+        factor = threshold / math.sqrt(norms[b])
+        if not factor >= 1.0:
+            for i in range(size):
+                z[b, i] *= factor
 
 
 def _tile(vector, batch, dtype):

@@ -20,6 +20,20 @@ from .elementwise import _exp_neg, _normalise_rows, _sigma, _tile
 
 prange = range  # numba.prange once compiled: a plain range but where compiled parallel
 
+_CACHE_LINE = 64  # bytes
+
+
+def _prefetch(address):
+    """Ask for the cache line at ``address`` ahead of its use (compiled: LLVM's prefetch, see
+    :mod:`leakyrnn.kernels.compiler`; in Python there is nothing to ask)."""
+
+
+def _prefetch_rows(array, row, length):
+    """Ask for row ``row`` of ``array`` ((T, ...) with any strides): its first ``length`` bytes."""
+    start = array.ctypes.data + row * array.strides[0]
+    for offset in range(0, length, _CACHE_LINE):
+        _prefetch(start + offset)
+
 
 def _forward_network(weight_t, a, inputs, states, pre_activations, store_pre, sigmoid,
                      store_sigmoid, code, scale):
@@ -103,6 +117,7 @@ def _backward_network(weight, a, inputs, states, pre_activations, sigmoid, have_
     sig = np.empty(size, dtype=z.dtype)
     dsig = np.empty(size, dtype=z.dtype)
     scratch = np.empty((2, size), dtype=z.dtype)
+    norms = np.empty(batch, dtype=z.dtype)  # of (4.9)
     z_flat = z.reshape(size)
     block = np.empty((chunk, batch, n), dtype=z.dtype)  # δ of the current block of steps
     block_flat = block.reshape((chunk, size))
@@ -119,13 +134,25 @@ def _backward_network(weight, a, inputs, states, pre_activations, sigmoid, have_
     for i in range(n):
         for j in range(n):
             grad_weight[i, j] = 0.0
+    # Step k - 1's rows of the arrays read step by step, asked for one step ahead: the
+    # backward walks them downwards in memory, which the hardware's prefetchers follow
+    # late (at the chapter-4 size each step waited for them, a third of its time).
+    output_bytes = (batch - 1) * grad_outputs.strides[1] + grad_outputs.shape[2] * z.itemsize
+    input_bytes = (batch - 1) * inputs.strides[1] + n_input * z.itemsize
     for k in range(steps - 1, -1, -1):
+        if k > 0:
+            _prefetch_rows(states_flat, k - 1, step_bytes)
+            _prefetch_rows(sigmoid_flat if have_sigmoid else pre_flat, k - 1, step_bytes)
+            if have_outputs:
+                _prefetch_rows(grad_outputs, k - 1, output_bytes)
+            _prefetch_rows(inputs, k - 1, input_bytes)
+            _prefetch_rows(grad_inputs, k - 1, input_bytes)
         if have_outputs:  # z(k+1) gets e(k+1)
             for b in range(batch):
                 for i in range(output_start, n):
                     z[b, i] += grad_outputs[k, b, i - output_start]
         if use_threshold:
-            _normalise_rows(z, limit)
+            _normalise_rows(z, limit, norms)
         for b in range(batch):
             for i in range(n_input):
                 external[b * n + i] = inputs[k, b, i]
@@ -157,7 +184,7 @@ def _backward_network(weight, a, inputs, states, pre_activations, sigmoid, have_
             _gemm(block_dims if full else last_dims, block_scalars if full else last_scalars,
                   block.ctypes.data, states.ctypes.data + first * step_bytes, grad_weight.ctypes.data)
     if use_threshold and normalise_initial:
-        _normalise_rows(z, limit)
+        _normalise_rows(z, limit, norms)
     for i in range(n):  # (2.21)
         total = real(0.0)
         for b in range(batch):
@@ -187,5 +214,5 @@ NETWORK_AXES = {
 }
 
 # The helpers these loops call, compiled first (see leakyrnn.kernels.compiler).
-HELPERS = ("_forward_network", "_backward_network")
+HELPERS = ("_prefetch_rows", "_forward_network", "_backward_network")
 LOOPS = ("_forward_loop", "_backward_loop")
