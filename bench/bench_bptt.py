@@ -8,6 +8,8 @@ backward):
 - leakyrnn with the compiled kernels     (LeakyRNN), float64 and float32 (the same weights)
 - leaky_integrator() with the kernels    (the functional call, without LeakyRNN's bookkeeping), float64
                                          and float32
+- the compiled loops alone               (kernels.bptt_forward + kernels.bptt_backward on prepared
+                                         tensors: no autograd, no loss), float64 and float32
 - the same with the kernels dispatched as the custom operators torch.ops.leakyrnn.* (what
   torch.compile, export and torch.func run; eager calls skip the dispatcher)
 - torch.nn.RNN of the same size          (hidden_size = N, input_size = n_input, tanh), float32 and float64
@@ -114,6 +116,19 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, activation="sig
     def functional_kernel32():
         functional_kernel(net32, inputs32, targets32)
 
+    def loops_alone(net, inputs):  # the compiled forward and backward on tensors made beforehand
+        with torch.no_grad():
+            weight = net.effective_weight().unsqueeze(0)
+            a = (dt / net.effective_tau()).unsqueeze(0)
+        inputs_k, y0 = inputs.unsqueeze(1), net.initial_state(batch).detach().unsqueeze(0)
+        grad_outputs = torch.ones(steps, 1, batch, n_output, dtype=weight.dtype) / (steps * batch * n_output)
+
+        def run():
+            states, pre_activations, saved = kernels.bptt_forward(weight, a, inputs_k, y0, net.activation)
+            kernels.bptt_backward(weight, a, inputs_k, states, pre_activations, saved, grad_outputs, None,
+                                  outputs.start, net.activation, net.grad_threshold)
+        return run
+
     def through_operators():  # the same call, with the compiled loops dispatched as torch.ops.leakyrnn.*
         direct, kernel_loops.direct = kernel_loops.direct, lambda *tensors: False
         try:
@@ -145,6 +160,8 @@ def make_variants(n_input, n_hidden, n_output, batch, steps, dt, activation="sig
         "leakyrnn, kernel, f32": kernel32,
         "leaky_integrator(), kernel, f64": functional_kernel,
         "leaky_integrator(), kernel, f32": functional_kernel32,
+        "compiled loops alone, f64": loops_alone(net, inputs),
+        "compiled loops alone, f32": loops_alone(net32, inputs32),
         "  the same through torch.ops, f64": through_operators,
         "torch.nn.RNN, f32": rnn_variant(torch.float32),
         "torch.nn.RNN, f64": rnn_variant(torch.float64),
@@ -220,7 +237,8 @@ def peak_flops(dtype, size=512, repeats=10):
     return 2 * size ** 3 / fastest
 
 
-KERNEL_PAIRS = {"LeakyRNN": ("leakyrnn, kernel, f64", "leakyrnn, kernel, f32"),
+KERNEL_PAIRS = {"compiled loops": ("compiled loops alone, f64", "compiled loops alone, f32"),
+                "LeakyRNN": ("leakyrnn, kernel, f64", "leakyrnn, kernel, f32"),
                 "leaky_integrator()": ("leaky_integrator(), kernel, f64", "leaky_integrator(), kernel, f32")}
 
 
