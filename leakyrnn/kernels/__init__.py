@@ -16,14 +16,16 @@ The package, one subject a module:
   ``cache=True`` keeps the machine code on disk);
 - :mod:`.workers` — running a loop with its K networks split over threads;
 - :mod:`.buffers` — tensors as arrays, and the pool the forward's trajectories live in;
-- :mod:`.blas` — ?gemm by address; :mod:`.elementwise` — exp, σ, σ', (4.9);
+- :mod:`.blas` — ?gemm by address; :mod:`.elementwise` — exp, σ, σ', (4.9), per float type;
 - :mod:`.rnn_loops`, :mod:`.rnn` — the RNN loops and their torch face;
 - :mod:`.loss_loops`, :mod:`.loss` — the loss loops (2.16) and their torch face.
 
 IEEE arithmetic, in the torch loops' order except inside the BLAS products and the
 sums (where torch's own order is its BLAS's too), with one liberty: fastmath's
 ``contract`` flag lets LLVM fuse a multiply and an add into one FMA.  float64 results
-agree with the torch loops to ~1e-15 relative.
+agree with the torch loops to ~1e-15 relative.  A float32 call computes in float32
+throughout (twice float64's SIMD lanes; its own exp), within a few float32 ulps of
+float64 on the same numbers at the thesis's sizes (tests/test_float32.py).
 """
 
 from .compiler import available
