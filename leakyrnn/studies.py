@@ -23,9 +23,11 @@ CHAPTER3_EPOCHS = 20000
 CHAPTER3_NOTE = ("The thesis gives no epoch count for its chapter-3 figures; 20 000 epochs (docs/figure8.md#expected's "
                  "reference run) were chosen. Seeds 0-3 (the thesis ran one network); the initial W is "
                  "uniform in ±0.1 (docs/figure8.md#initial-weights), τ starts at 1, and the figure 8 floors τ at dt = 1 (docs/model.md#tau-floor).")
-# Assumed cost of one run-epoch on an idle core, in a population (not measured on a quiet machine: under
-# the load of six sessions both the figure 8 and the biped measured about 15 ms): `--study list` estimates from it.
-MS_PER_RUN_EPOCH = {"figure8": 0.35, "figure8_single": 0.1, "biped": 1.0}
+# Measured cost of one run-epoch, evaluations included, on one core of a 2-core Xeon @ 2.00 GHz that the
+# measuring process had nearly to itself (`nice -n -15 python train.py --study S --epochs 200 --eval-every 50
+# --plot-every 0`, summary.json's wall time over the run-epochs: fig3.3 3.6 ms, fig3.13 2.9, fig3.6 1.6,
+# table4.1-4.3 7.0): `--study list` estimates from it.
+MS_PER_RUN_EPOCH = {"figure8": 3.5, "figure8_single": 1.6, "biped": 7.0}
 
 
 @dataclass(frozen=True)
@@ -164,7 +166,7 @@ def listing() -> str:
     for study in STUDIES.values():
         lines.append(f"{study.name:<14}{study.source:<16}{study.epochs:>10}{study.runs():>6}"
                      f"{_duration(study.estimated_seconds()):>11}  {study.varied}")
-    lines.append("est. time: one idle core, from an assumed cost per run-epoch "
+    lines.append("est. time: one core, from a measured cost per run-epoch "
                  f"({', '.join(f'{task} {ms:g} ms' for task, ms in MS_PER_RUN_EPOCH.items())}); "
                  "--epochs/--seed override the preset")
     return "\n".join(lines)
