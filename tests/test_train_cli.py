@@ -53,7 +53,7 @@ def test_default_logdir_is_named_from_the_flags():
     assert train.run_name(config) == "gd_lr0.3_sigmoid_h30_grad-threshold10_seed0"
 
 
-@pytest.mark.parametrize("flags, message", [
+BAD_FLAGS = [
     (["--epochs", "0"], "--epochs: must be a finite number in (0, inf)"),
     (["--lr", "-1"], "--lr: must be a finite number in (0, inf)"),
     (["--dt", "abc"], "--dt: expected a float"),
@@ -62,13 +62,31 @@ def test_default_logdir_is_named_from_the_flags():
     (["--momentum", "1.5"], "--momentum: must be a finite number in [0, 1)"),
     (["--dropout", "random:2"], "dropout must be 'none', 'groups' or 'random:P'"),
     (["--loss", "xent", "--activation", "relu"], "cross-entropy cost (3.13) needs output activations"),
-])
-def test_bad_flags_get_one_line_and_exit_status_2(flags, message, tmp_path):
+]
+
+
+def refused_in_one_line(status, stderr, message, folder):
+    assert status == 2 and not (folder / "runs").exists()  # no folder for a refused run
+    assert message in stderr and "Traceback" not in stderr
+    assert len(stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("flags, message", BAD_FLAGS)
+def test_bad_flags_get_one_line_and_exit_status_2(flags, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    try:
+        status = train.main(flags)
+    except SystemExit as exit_:  # argparse's own refusals
+        status = exit_.code
+    refused_in_one_line(status, capsys.readouterr().err, message, tmp_path)
+
+
+def test_the_script_refuses_a_bad_flag_in_one_line(tmp_path):
+    """The front door: ``python train.py`` itself, in a process of its own (its start-up prints nothing)."""
+    flags, message = BAD_FLAGS[-1]
     result = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags],
                             capture_output=True, text=True, cwd=tmp_path)
-    assert result.returncode == 2 and not (tmp_path / "runs").exists()  # no folder for a refused run
-    assert message in result.stderr and "Traceback" not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+    refused_in_one_line(result.returncode, result.stderr, message, tmp_path)
 
 
 @pytest.mark.parametrize("flags", [
