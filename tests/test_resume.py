@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -30,9 +31,16 @@ def checkpoint_epoch(path: Path) -> int:
         return 0
 
 
+# The victim is a real train.py process, killed with SIGKILL; its resumption and the uninterrupted run
+# are train.main(argv) in this process, which is what train.py runs.
+sys.path.insert(0, str(ROOT))
+from leakyrnn.commands import train as train_py  # noqa: E402
+from leakyrnn import training  # noqa: E402
+from leakyrnn.checkpoint import FolderLock  # noqa: E402
+
+
 def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
-    uninterrupted = train("--logdir", str(whole))
     victim = train("--logdir", str(killed))
     deadline = time.monotonic() + 120
     while checkpoint_epoch(killed / "checkpoint.pt") < 60 and victim.poll() is None:
@@ -42,9 +50,8 @@ def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
     victim.wait()
     interrupted_at = checkpoint_epoch(killed / "checkpoint.pt")
     assert 0 < interrupted_at < 240, "the run finished before it could be killed"
-    resumed = train("--logdir", str(killed), "--resume")
-    assert resumed.wait() == 0, resumed.stderr.read()
-    assert uninterrupted.wait() == 0, uninterrupted.stderr.read()
+    assert train_py.main([*FLAGS, "--logdir", str(killed), "--resume"]) == 0
+    assert train_py.main([*FLAGS, "--logdir", str(whole)]) == 0
 
     expected = torch.load(whole / "checkpoint.pt", weights_only=True)
     got = torch.load(killed / "checkpoint.pt", weights_only=True)
@@ -59,9 +66,18 @@ def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
         assert list(csv.reader(a)) == list(csv.reader(b))  # no duplicated or missing epochs
 
 
-def test_corrupt_checkpoint_gets_a_clear_error(tmp_path):
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A finished 20-epoch run of FLAGS; each test below works on its own copy."""
+    logdir = tmp_path_factory.mktemp("finished") / "run"
+    assert train_py.main([*FLAGS, "--logdir", str(logdir), "--epochs", "20"]) == 0
+    return logdir
+
+
+def test_corrupt_checkpoint_gets_a_clear_error(tmp_path, finished_run):
+    """Through the front door: ``python train.py --resume`` in a process of its own."""
     logdir = tmp_path / "run"
-    assert train("--logdir", str(logdir), "--epochs", "20").wait() == 0
+    shutil.copytree(finished_run, logdir)
     (logdir / "checkpoint.pt").write_bytes(b"not a checkpoint")
     result = train("--logdir", str(logdir), "--resume")
     assert result.wait() == 2
@@ -72,19 +88,14 @@ def test_corrupt_checkpoint_gets_a_clear_error(tmp_path):
 @pytest.mark.parametrize("change, message", [
     (["--lr", "0.1"], "written with another configuration"),
 ])
-def test_resume_with_other_flags_is_refused(tmp_path, change, message):
+def test_resume_with_other_flags_is_refused(tmp_path, finished_run, change, message, capsys):
     logdir = tmp_path / "run"
-    assert train("--logdir", str(logdir), "--epochs", "20").wait() == 0
-    result = train("--logdir", str(logdir), "--epochs", "20", "--resume", *change)
-    assert result.wait() == 2 and message in result.stderr.read()
+    shutil.copytree(finished_run, logdir)
+    status = train_py.main([*FLAGS, "--logdir", str(logdir), "--epochs", "20", "--resume", *change])
+    assert status == 2 and message in capsys.readouterr().err
 
 
 # In-process cases: train.main(argv) with a Ctrl-C injected at a chosen epoch.
-sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train as train_py  # noqa: E402
-from leakyrnn import training  # noqa: E402
-from leakyrnn.checkpoint import FolderLock  # noqa: E402
-
 QUICK = ["--epochs", "40", "--eval-every", "10", "--checkpoint-every", "20", "--plot-every", "0", "--lr", "0.3",
          "--no-progress"]
 
