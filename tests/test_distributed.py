@@ -6,18 +6,25 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from leakyrnn.commands import train  # noqa: E402
+
 GRID = ["--epochs", "12", "--lr", "0.1,0.3,1", "--eval-every", "4", "--no-progress"]
 
 
 def test_two_process_sweep_matches_one_process(tmp_path):
     sharded, single = tmp_path / "sharded", tmp_path / "single"
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
-    result = subprocess.run([*torchrun, str(ROOT / "train.py"), *GRID, "--logdir", str(sharded)],
-                            capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.count("# figure8: lr") == 1  # only rank 0 writes the report
-    subprocess.run([sys.executable, str(ROOT / "train.py"), *GRID, "--logdir", str(single)],
-                   check=True, capture_output=True, cwd=ROOT, timeout=300)
+    ranks = subprocess.Popen([*torchrun, str(ROOT / "train.py"), *GRID, "--logdir", str(sharded)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert train.main([*GRID, "--logdir", str(single)]) == 0  # one process: this one, meanwhile
+        stdout, stderr = ranks.communicate(timeout=300)
+    finally:
+        ranks.kill()
+        ranks.wait()
+    assert ranks.returncode == 0, stderr[-2000:]
+    assert stdout.count("# figure8: lr") == 1  # only rank 0 writes the report
     assert (sharded / "table.md").read_text() == (single / "table.md").read_text()
     runs = sorted(p.name for p in sharded.iterdir() if p.is_dir())
     assert runs == sorted(p.name for p in single.iterdir() if p.is_dir()) and len(runs) == 3
