@@ -1,5 +1,7 @@
 """A grid trained as one population ends where its runs end one by one."""
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -8,7 +10,9 @@ from leakyrnn.population import Population
 from leakyrnn.tasks import figure8_task
 from leakyrnn.training import Run, TrainConfig, fit, fit_population
 
-CONFIGS = [
+# No figures (plot_every = 0; it must be the same for a whole population): at the default 500 every run
+# draws two fresh ones at its last epoch, a second a run, from copies of outputs already scored.
+CONFIGS = [dataclasses.replace(config, plot_every=0) for config in (
     TrainConfig(epochs=40, lr=0.3, tau_min=1.0, eval_every=10, seed=0),
     TrainConfig(epochs=40, lr=0.1, tau_min=1.0, eval_every=10, seed=1, optimizer="momentum", momentum=0.5),
     TrainConfig(epochs=40, lr=0.3, tau_min=1.0, eval_every=10, seed=2, optimizer="dbd", dbd_lambda=0.001,
@@ -17,7 +21,7 @@ CONFIGS = [
     TrainConfig(epochs=40, lr=0.01, tau_min=1.0, eval_every=10, seed=5, optimizer="adam"),  # steps alone
     TrainConfig(epochs=40, lr=0.3, tau_min=1.0, eval_every=10, seed=6, clip_norm=0.05, l1=0.01),
     TrainConfig(epochs=40, lr=50.0, tau_min=1.0, eval_every=10, seed=4, divergence_factor=2.0),  # diverges
-]
+)]
 
 
 def test_population_equals_one_by_one(tmp_path):
