@@ -37,21 +37,22 @@ def test_the_wheel_installs_the_library_the_walker_and_both_commands(tmp_path):
     work.mkdir()
     environment = {**os.environ, "PYTHONPATH": "", "LEAKYRNN_THREADS": "1",
                    "LEAKYRNN_DISABLE_KERNEL": "1"}  # the torch loops: no kernels to compile in the new place
-    where = subprocess.run([python, "-c", "import leakyrnn, biped; print(leakyrnn.__file__, biped.__file__)"],
-                           capture_output=True, text=True, check=True, cwd=work, env=environment).stdout
-    assert str(ROOT) not in where and str(own_site) in where
+    # The library comes from the installed package, and so does the bundled walker, which loads (walking
+    # it would first compile the biped's numba loops anew in this place: tests/test_walk_cli.py walks it).
+    where = subprocess.run([python, "-c", "import leakyrnn, biped; print(leakyrnn.__file__, biped.__file__); "
+                            "from leakyrnn.commands.walk import BUNDLED_NETWORK as path; "
+                            "from biped.closed_loop import load_network; load_network(path); print(path)"],
+                           capture_output=True, text=True, cwd=work, env=environment)
+    assert where.returncode == 0, where.stderr
+    library, walker = where.stdout.splitlines()
+    assert str(ROOT) not in library and str(own_site) in library
+    assert str(ROOT) not in walker and str(own_site) in walker
 
     train = subprocess.run([env_dir / "bin" / "leakyrnn-train", "--epochs", "3", "--eval-every", "3",
                             "--plot-every", "0", "--no-progress", "--logdir", "run"],
                            capture_output=True, text=True, cwd=work, env=environment)
     assert train.returncode == 0, train.stderr
     assert json.loads((work / "run" / "summary.json").read_text())["epochs_run"] == 3
-    # The bundled walker is found inside the installed package and loads (walking it would first
-    # compile the biped's numba loops anew in this place: tests/test_walk_cli.py walks it).
-    walker = subprocess.run([python, "-c", "from leakyrnn.commands.walk import BUNDLED_NETWORK as path; "
-                             "from biped.closed_loop import load_network; load_network(path); print(path)"],
-                            capture_output=True, text=True, cwd=work, env=environment)
-    assert walker.returncode == 0 and str(own_site) in walker.stdout, walker.stderr
     for command, flags in (("leakyrnn-train", ["--epochs", "0"]), ("leakyrnn-walk", ["--seconds", "1e9"])):
         bad = subprocess.run([env_dir / "bin" / command, *flags], capture_output=True, text=True, cwd=work,
                              env=environment)
