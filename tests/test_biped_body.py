@@ -8,7 +8,8 @@ from biped import body as bd
 from biped.integrators import check_integrator, rk4_step, euler_step
 
 P = bd.BodyParams()
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")  # torch.func internals
+pytestmark = [pytest.mark.filterwarnings("ignore::DeprecationWarning"),  # torch.func internals
+              pytest.mark.usefixtures("one_torch_thread")]
 
 
 def segment_masses():

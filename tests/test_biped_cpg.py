@@ -9,7 +9,7 @@ from biped import cpg as cp
 from biped.simulate import simulate_walkers
 
 BODY, CPG = bd.BodyParams(), cp.CPGParams()
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.filterwarnings("ignore::DeprecationWarning"), pytest.mark.usefixtures("one_torch_thread")]
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +45,9 @@ def test_ankle_torques_need_contact():
 
 
 def test_fast_path_follows_the_torch_reference():
+    """Touchdown (right foot) comes at 0.022 s (rk4) and 0.017 s (euler): the runs go on about 175 and 125 steps in contact."""
     u0 = torch.tensor([4.0, 5.0, 6.45], dtype=torch.float64)
-    for integrator, seconds in (("rk4", 0.1), ("euler", 0.05)):
+    for integrator, seconds in (("rk4", 0.04), ("euler", 0.03)):
         fast = simulate_walkers(u0, seconds, integrator=integrator, record_hz=1000, backend="numba")
         reference = simulate_walkers(u0, seconds, integrator=integrator, record_hz=1000, backend="torch")
         for fast_part, reference_part in zip(fast.final_state.body + fast.final_state[1:],

@@ -13,6 +13,7 @@ from biped.simulate import simulate_walkers
 P = bd.BodyParams()
 TOTAL_MASS = P.M + 2 * P.m1 + 2 * P.m2
 X_MASSES = torch.tensor([P.M, P.m1, P.m2, P.m1, P.m2], dtype=torch.float64)  # of x1, x3, x9, x6, x12
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def horizontal_momentum(params, qd):

@@ -12,6 +12,8 @@ from biped.simulate import simulate_walkers
 from biped.task import network_inputs
 from leakyrnn.network import LeakyRNN
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 @pytest.fixture(scope="module")
 def cpg_angles():
