@@ -206,7 +206,8 @@ def test_a_second_writer_is_refused(tmp_path, capsys):
 
 def test_close_values_get_their_own_folders(tmp_path, capsys):
     grid = tmp_path / "grid"
-    assert main(["--epochs", "2", "--lr", "0.1,0.1000001", "--logdir", str(grid), "--no-progress"], capsys)[0] == 0
+    assert main(["--epochs", "2", "--lr", "0.1,0.1000001", "--plot-every", "0", "--logdir", str(grid), "--no-progress"],
+                capsys)[0] == 0
     assert sorted(p.name for p in grid.iterdir() if p.is_dir()) == ["gd_lr0.1000001_sigmoid_h30_seed0",
                                                                      "gd_lr0.1_sigmoid_h30_seed0"]
     table = (grid / "table.md").read_text()

@@ -33,7 +33,7 @@ def test_short_figure8_run_writes_its_results(tmp_path):
 def test_an_existing_run_is_never_overwritten(tmp_path):
     logdir = tmp_path / "run"
     for _ in range(2):
-        train.main(["--epochs", "2", "--logdir", str(logdir), "--no-progress"])
+        train.main(["--epochs", "2", "--plot-every", "0", "--logdir", str(logdir), "--no-progress"])
     assert (tmp_path / "run" / "summary.json").exists() and (tmp_path / "run-2" / "summary.json").exists()
 
 
@@ -119,8 +119,8 @@ def test_segment_length_trains_the_same_run(tmp_path):
     """--segment-length changes the memory, not the run: the same errors after a few epochs."""
     summaries = []
     for name, flags in (("whole", []), ("segmented", ["--segment-length", "10"])):
-        assert train.main(["--epochs", "5", "--eval-every", "5", "--grad-threshold", "1", "--no-progress",
-                           "--logdir", str(tmp_path / name), *flags]) == 0
+        assert train.main(["--epochs", "5", "--eval-every", "5", "--grad-threshold", "1", "--plot-every", "0",
+                           "--no-progress", "--logdir", str(tmp_path / name), *flags]) == 0
         summaries.append(json.loads((tmp_path / name / "summary.json").read_text()))
     whole, segmented = summaries
     assert segmented["config"]["segment_length"] == 10 and whole["config"]["segment_length"] is None
