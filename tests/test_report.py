@@ -17,7 +17,7 @@ from leakyrnn.studies import STUDIES  # noqa: E402
 def runs_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("studies")
     assert train.main(["--study", "fig3.3", "--epochs", "6", "--seed", "0,1", "--eval-every", "2",
-                       "--plot-every", "6", "--no-progress", "--logdir", str(root / "fig3.3")]) == 0
+                       "--plot-every", "0", "--no-progress", "--logdir", str(root / "fig3.3")]) == 0
     return root
 
 
