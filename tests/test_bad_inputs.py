@@ -207,7 +207,7 @@ def test_walk_py_refuses_a_doctored_checkpoint_and_an_out_that_is_a_file(tmp_pat
 
 def test_walk_py_refuses_a_figure8_network_and_a_corrupt_file(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert train.main(["--epochs", "2", "--logdir", "f8", "--no-progress"]) == 0
+    assert train.main(["--epochs", "2", "--plot-every", "0", "--logdir", "f8", "--no-progress"]) == 0
     capsys.readouterr()
     status, err = run_tool(walk, ["--checkpoint", "f8/checkpoint.pt", "--no-progress"], capsys)
     assert status == 2 and "holds a 'figure8' network, but a 'biped' network is needed" in err

@@ -97,7 +97,7 @@ def test_an_unknown_study_is_one_line_and_status_2(capsys):
 def test_a_study_runs_every_part_into_its_folder(tmp_path):
     logdir = tmp_path / "fig3.6"
     assert train.main(["--study", "fig3.6", "--epochs", "4", "--seed", "0", "--eval-every", "2",
-                       "--plot-every", "4", "--no-progress", "--logdir", str(logdir)]) == 0
+                       "--plot-every", "0", "--no-progress", "--logdir", str(logdir)]) == 0
     assert len(list((logdir / "dbd").glob("*/summary.json"))) == 4
     assert (logdir / "baseline" / "summary.json").exists()  # one run, not a grid: the part folder is the run
 

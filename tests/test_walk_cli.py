@@ -30,7 +30,7 @@ def biped_checkpoint(tmp_path_factory):
 @pytest.fixture(scope="module")
 def figure8_checkpoint(tmp_path_factory):
     logdir = tmp_path_factory.mktemp("figure8") / "run"
-    assert train.main(["--epochs", "2", "--logdir", str(logdir), "--no-progress"]) == 0
+    assert train.main(["--epochs", "2", "--plot-every", "0", "--logdir", str(logdir), "--no-progress"]) == 0
     return logdir / "checkpoint.pt"
 
 
