@@ -7,7 +7,6 @@ import io
 import json
 import math
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -145,10 +144,15 @@ def test_a_cache_that_is_a_file_is_refused_before_simulating(capsys, tmp_path, m
     monkeypatch.chdir(tmp_path)
     Path("cache").write_text("a file")
     monkeypatch.setenv("LEAKYRNN_CACHE", str(tmp_path / "cache"))
-    started = time.perf_counter()
+    import biped.data
+
+    def simulate(*args, **kwargs):
+        raise AssertionError("the walks were simulated before the cache was checked")
+
+    monkeypatch.setattr(biped.data, "simulate_walkers", simulate)
     status, err = run_tool(train, ["--task", "biped", "--epochs", "1", "--no-progress"], capsys)
     assert one_line(status, err, "the data cache"), err
-    assert "is not a folder" in err and time.perf_counter() - started < 10  # no walking was simulated
+    assert "is not a folder" in err
 
 
 def test_plot_every_0_means_no_figures(tmp_path):
