@@ -1,6 +1,6 @@
 """The chapter-4 mismatch evidence as markdown, generated from the data and the experiments' run folders.
 
-    python bench/chapter4_evidence.py ~/leakyrnn-runs/rep > ~/leakyrnn-runs/rep/evidence.md
+    python bench/chapter4_evidence.py ~/leakyrnn-runs/rep [--pictures docs/reproduction] > ~/leakyrnn-runs/rep/evidence.md
     python -m leakyrnn.report RUNS... --include ~/leakyrnn-runs/rep/evidence.md
 
 1. The error of the best constant posture (each pattern's mean angles) against the length of the
@@ -9,7 +9,8 @@
 3. The short grids of EXPERIMENTS, if their folders are present under ROOT.
 4. The scale hypothesis read off long runs at one small c (FLOW_RUNS, if present under ROOT).
 5. The walks of WALKS (walk.py's summary.json under ROOT/<folder>), if present: the thesis-recipe
-   networks beside the bundled network and the CPG at every u0.
+   networks beside the bundled network and the CPG at every u0; with ``--pictures DIR`` their
+   postures.png, reduced, go to DIR (a folder beside the report) and into the text.
 """
 import sys
 from pathlib import Path
@@ -66,6 +67,42 @@ WALKS = [
       f"python walk.py --checkpoint RECIPE/gd_lr0.01_relu_h10_seed{seed}/checkpoint.pt --u0 U0S --seconds 10")
      for seed in range(4)]
 U0S = "4,4.15,4.3,4.5,4.7,4.85,5,5.15,5.3,5.5,5.7,5.85,6,6.15,6.3,6.45"
+
+
+def walk_pictures(root: Path, pictures: Path) -> list[str]:
+    """Each walk's postures.png at a third of its size in ``pictures``, as markdown image lines."""
+    from PIL import Image
+
+    pictures.mkdir(parents=True, exist_ok=True)
+    lines = []
+    for label, folder, _ in WALKS:
+        source = root / folder / "postures.png"
+        if source.exists():
+            with Image.open(source) as image:
+                image.convert("RGB").reduce(3).quantize(64).save(pictures / f"{folder}.png", optimize=True)
+            lines += [f"![{label}]({pictures.name}/{folder}.png)", ""]
+    return lines
+
+
+def recipe_text(root: Path) -> str:
+    """What the recipe networks' walks say, with their checkpoints' epoch and training errors there."""
+    import torch
+
+    epochs, errors, fastest = [], [], 0.0
+    for seed in range(4):
+        checkpoint = root / "recipe" / f"gd_lr0.01_relu_h10_seed{seed}" / "checkpoint.pt"
+        walk = root / f"walk-recipe-seed{seed}" / "summary.json"
+        if not (checkpoint.exists() and walk.exists()):
+            continue
+        epoch = torch.load(checkpoint, weights_only=True)["epoch"]
+        curves = read_curves(checkpoint.parent / "curves.csv")
+        epochs.append(epoch)
+        errors += [value for e, value in zip(curves["epoch"], curves["train_error"]) if e == epoch]
+        fastest = max([fastest] + [w["speed"] for w in json.loads(walk.read_text())["walkers"] if not w["fell"]])
+    return (f"Its checkpoints at epoch {min(epochs)} ({100 * min(epochs) / 2_000_000:.0f} % of the thesis's 2M; "
+            f"training errors {min(errors):.2f}-{max(errors):.2f} there) do not walk: the fastest moves "
+            f"{fastest:.2f} m/s, most shuffle in place, so the angles they give are not yet a gait the PD law "
+            "can carry.")
 
 
 def walk_table(root: Path) -> str:
@@ -176,7 +213,7 @@ def flow_text(root: Path, c0: float = 0.01) -> str:
     # The least s that brings the thesis's c = 0.01 to its table value by 1M epochs, against c = 1's bound.
     least_scale = (first if first is not None else reached) * c0 / (0.01 * epochs)
     bound = 2 / _curvature(5)
-    reaching = (f"the first seed reaches {target:.3f} at epoch {first}" if first is not None
+    reaching = (f"the first seed reaches {target:.3f} at epoch {int(first)}" if first is not None
                 else f"no seed reaches {target:.3f} by epoch {reached}")
     return (f"The linear network, whose seeds agree closely, tests the hypothesis sharply. At s = {FLOW_SCALE:g} "
             f"the thesis's c = 0.001 column ({rows['inf'][0.001][0]:.3f} after 1M epochs) is where ours stands "
@@ -230,7 +267,7 @@ def curvature_text() -> str:
             "diverges at its first update.")
 
 
-def main(root: Path) -> str:
+def main(root: Path, pictures: Path | None = None) -> str:
     parts = ["## The chapter-4 mismatch", "",
              "### The length of the training sequences", "",
              f"The thesis's c = 0.001 runs stay where a network that outputs each pattern's mean posture "
@@ -261,9 +298,11 @@ def main(root: Path) -> str:
     if walks:
         parts += ["### A thesis-recipe walker", "",
                   "Plain gradient descent with Table 4.5's best stable configuration (rectifier, c = 0.01, "
-                  "threshold 10), trained on 5 s (FLOW_RUNS' rectifier run), walking 10 s under the segment "
-                  "PD law beside the bundled network and the CPG; speed over the second half of the walk "
-                  "(and its difference from the CPG's):", "", walks, ""]
+                  "threshold 10), trained on 5 s (FLOW_RUNS' rectifier run), each of its networks walking "
+                  "10 s under the segment PD law beside the bundled network and the CPG; speed over the "
+                  "second half of the walk (and its difference from the CPG's):", "", walks, "",
+                  recipe_text(root), "",
+                  *(walk_pictures(root, pictures) if pictures is not None else [])]
     for title, command, folder, scale in EXPERIMENTS:
         groups = group_runs(read_runs(root / folder))
         if groups:
@@ -272,4 +311,10 @@ def main(root: Path) -> str:
 
 
 if __name__ == "__main__":
-    print(main(Path(sys.argv[1])))
+    arguments = sys.argv[1:]
+    pictures = None
+    if "--pictures" in arguments:
+        index = arguments.index("--pictures")
+        pictures = Path(arguments[index + 1])
+        del arguments[index:index + 2]
+    print(main(Path(arguments[0]), pictures))
