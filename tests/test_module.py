@@ -1,6 +1,7 @@
 """LeakyRNN as a PyTorch module: copies keep the τ floor, meta init, pickling, clear errors."""
 
 import copy
+import functools
 import io
 import pickle
 import subprocess
@@ -9,7 +10,7 @@ import sys
 import pytest
 import torch
 
-from leakyrnn import LeakyRNN
+from leakyrnn import LeakyRNN, activations, tau_floor
 from leakyrnn.activations import get_activation
 from leakyrnn.tau_floor import TimeConstants
 
@@ -22,11 +23,19 @@ def make(**kwargs):
     return LeakyRNN(2, 4, 1, **options)
 
 
+# What a whole pickled LeakyRNN refers to: with these allowed, torch.load keeps weights_only=True.
+MODULE_GLOBALS = [LeakyRNN, activations.Activation, functools.partial, tau_floor._rebuild_time_constants,
+                  activations._sigmoid, activations._sigmoid_derivative, activations._linear,
+                  activations._linear_derivative, activations._relu, activations._relu_derivative,
+                  torch.tanh, torch.cosh]  # and a user's own (σ, σ') pair: "a user pair" below
+
+
 def torch_save_load(network):
     buffer = io.BytesIO()
     torch.save(network, buffer)
     buffer.seek(0)
-    return torch.load(buffer, weights_only=False)
+    with torch.serialization.safe_globals(MODULE_GLOBALS):
+        return torch.load(buffer, weights_only=True)
 
 
 def assign_loaded(network):
