@@ -26,15 +26,22 @@ def make(**kwargs):
 # What a whole pickled LeakyRNN refers to: with these allowed, torch.load keeps weights_only=True.
 MODULE_GLOBALS = [LeakyRNN, activations.Activation, functools.partial, tau_floor._rebuild_time_constants,
                   activations._sigmoid, activations._sigmoid_derivative, activations._linear,
-                  activations._linear_derivative, activations._relu, activations._relu_derivative,
-                  torch.tanh, torch.cosh]  # and a user's own (σ, σ') pair: "a user pair" below
+                  activations._linear_derivative, activations._relu, activations._relu_derivative]
+
+
+def user_sigma(x):  # a user's own (σ, σ') pair, as module-level functions: picklable, and allowed by name
+    return torch.tanh(x)
+
+
+def user_sigma_derivative(x):  # (any pair works: σ' need not be σ's derivative here)
+    return torch.cosh(x)
 
 
 def torch_save_load(network):
     buffer = io.BytesIO()
     torch.save(network, buffer)
     buffer.seek(0)
-    with torch.serialization.safe_globals(MODULE_GLOBALS):
+    with torch.serialization.safe_globals(MODULE_GLOBALS + [user_sigma, user_sigma_derivative]):
         return torch.load(buffer, weights_only=True)
 
 
@@ -158,7 +165,7 @@ ACTIVATIONS = {
     "scaled_sigmoid gain 2.5": get_activation("scaled_sigmoid", 2.5),
     "linear slope 0.5": get_activation("linear", 0.5),
     "relu": "relu",
-    "a user pair": (torch.tanh, torch.cosh),  # picklable callables (σ' is not tanh's: any pair works)
+    "a user pair": (user_sigma, user_sigma_derivative),
 }
 
 
