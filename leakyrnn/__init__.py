@@ -3,5 +3,6 @@
 from .activations import Activation, get_activation
 from .functional import LeakyIntegratorBPTT, leaky_integrator
 from .network import LeakyRNN
+from .serialization import SAFE_GLOBALS
 
-__all__ = ["Activation", "LeakyIntegratorBPTT", "LeakyRNN", "get_activation", "leaky_integrator"]
+__all__ = ["Activation", "LeakyIntegratorBPTT", "LeakyRNN", "SAFE_GLOBALS", "get_activation", "leaky_integrator"]

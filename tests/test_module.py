@@ -1,7 +1,6 @@
 """LeakyRNN as a PyTorch module: copies keep the τ floor, meta init, pickling, clear errors."""
 
 import copy
-import functools
 import io
 import pickle
 import subprocess
@@ -10,7 +9,7 @@ import sys
 import pytest
 import torch
 
-from leakyrnn import LeakyRNN, activations, tau_floor
+from leakyrnn import SAFE_GLOBALS, LeakyRNN
 from leakyrnn.activations import get_activation
 from leakyrnn.tau_floor import TimeConstants
 
@@ -21,12 +20,6 @@ def make(**kwargs):
     options = dict(dt=0.5, tau_min=0.8, dtype=DOUBLE, generator=torch.Generator().manual_seed(0))
     options.update(kwargs)
     return LeakyRNN(2, 4, 1, **options)
-
-
-# What a whole pickled LeakyRNN refers to: with these allowed, torch.load keeps weights_only=True.
-MODULE_GLOBALS = [LeakyRNN, activations.Activation, functools.partial, tau_floor._rebuild_time_constants,
-                  activations._sigmoid, activations._sigmoid_derivative, activations._linear,
-                  activations._linear_derivative, activations._relu, activations._relu_derivative]
 
 
 def user_sigma(x):  # a user's own (σ, σ') pair, as module-level functions: picklable, and allowed by name
@@ -41,7 +34,7 @@ def torch_save_load(network):
     buffer = io.BytesIO()
     torch.save(network, buffer)
     buffer.seek(0)
-    with torch.serialization.safe_globals(MODULE_GLOBALS + [user_sigma, user_sigma_derivative]):
+    with torch.serialization.safe_globals([*SAFE_GLOBALS, user_sigma, user_sigma_derivative]):
         return torch.load(buffer, weights_only=True)
 
 
