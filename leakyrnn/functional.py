@@ -77,9 +77,8 @@ class LeakyIntegratorBPTT(PositionalFunction):
     @staticmethod
     def backward(ctx, grad_outputs, grad_final, *_):
         weight, tau, inputs, y0, a, *trajectory = ctx.saved_tensors
-        single = weight.dim() == 2
-        weight, tau, inputs, y0 = network_axis.added(weight, tau, inputs, y0)
-        grad_outputs, grad_final = network_axis.added_to_errors(single, grad_outputs, grad_final)
+        single, (weight, tau, inputs, y0, grad_outputs, grad_final) = network_axis.added_for_backward(
+            weight, tau, inputs, y0, grad_outputs, grad_final)
         if builds_graph(weight, tau, inputs, y0, grad_outputs, grad_final):
             grads = differentiable_gradients(weight, tau, inputs, y0, ctx.dt, ctx.activation, grad_outputs,
                                              grad_final, ctx.output_start, ctx.grad_threshold)

@@ -19,7 +19,6 @@ gradients as differentiable torch ops instead (that pass keeps the whole traject
 
 from __future__ import annotations
 
-
 import torch
 
 from .engine import network_axis, rates, tau_gradient
@@ -63,9 +62,8 @@ class SegmentedLeakyIntegratorBPTT(PositionalFunction):
     @staticmethod
     def backward(ctx, grad_outputs, grad_final, *_):
         weight, tau, inputs, y0, a, later_starts = ctx.saved_tensors
-        single = weight.dim() == 2
-        weight, tau, inputs, y0 = network_axis.added(weight, tau, inputs, y0)
-        grad_outputs, grad_final = network_axis.added_to_errors(single, grad_outputs, grad_final)
+        single, (weight, tau, inputs, y0, grad_outputs, grad_final) = network_axis.added_for_backward(
+            weight, tau, inputs, y0, grad_outputs, grad_final)
         unused = (None,) * 6
         if builds_graph(weight, tau, inputs, y0, grad_outputs, grad_final):  # the unsegmented gradients
             grads = differentiable_gradients(weight, tau, inputs, y0, ctx.dt, ctx.activation, grad_outputs,

@@ -16,12 +16,14 @@ def added(weight, tau, inputs, y0):
     return weight, tau, inputs, y0
 
 
-def added_to_errors(single, grad_outputs, grad_final):
-    """∂L/∂outputs (T, B, ·) and ∂L/∂y(T) (B, N) of one network with the axis (either may be None)."""
-    if not single:
-        return grad_outputs, grad_final
-    return (None if grad_outputs is None else grad_outputs.unsqueeze(1),
-            None if grad_final is None else grad_final.unsqueeze(0))
+def added_for_backward(weight, tau, inputs, y0, grad_outputs, grad_final):
+    """What a backward gets (the saved arguments, ∂L/∂outputs (T, B, ·) and ∂L/∂y(T) (B, N), either of the
+    last two possibly None), with the axis: ``(single, (weight, tau, inputs, y0, grad_outputs, grad_final))``."""
+    single = weight.dim() == 2
+    if single:
+        grad_outputs = None if grad_outputs is None else grad_outputs.unsqueeze(1)
+        grad_final = None if grad_final is None else grad_final.unsqueeze(0)
+    return single, (*added(weight, tau, inputs, y0), grad_outputs, grad_final)
 
 
 def removed(single, outputs, final):
