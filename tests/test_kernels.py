@@ -356,3 +356,25 @@ def test_pooled_buffers_are_reused_only_when_free():
     third = leaky_integrator(2 * weight, tau, inputs, y0, dt, activation)
     assert third.data_ptr() == pointer  # the freed buffer, not a fresh one
     assert torch.equal(first, kept)
+
+
+def test_stale_cache_index_is_dropped(tmp_path):
+    """An index written from other kernel sources is removed (numba then compiles afresh); the
+    stamp records the sources; with a matching stamp, and for other files, nothing is removed."""
+    from leakyrnn.kernels import compiler
+
+    digest = compiler.sources_digest()
+    assert len(digest) == 64
+    ours, others = tmp_path / "rnn_loops._forward_loop-87.py311.nbi", tmp_path / "mine.f-3.py311.nbi"
+    machine_code = tmp_path / "rnn_loops._forward_loop-87.py311.1.nbc"
+    for path in (ours, others, machine_code):
+        path.write_bytes(b"x")
+    (tmp_path / "leakyrnn-kernels.sha256").write_text("0" * 64)  # written from other sources
+    compiler.drop_stale_cache(tmp_path, digest)
+    assert not ours.exists() and others.exists() and machine_code.exists()
+    assert (tmp_path / "leakyrnn-kernels.sha256").read_text() == digest
+    ours.write_bytes(b"x")  # written from these sources: kept
+    compiler.drop_stale_cache(tmp_path, digest)
+    assert ours.exists()
+    compiler.drop_stale_cache(tmp_path / "new", digest)  # no cache yet: only the stamp
+    assert (tmp_path / "new" / "leakyrnn-kernels.sha256").read_text() == digest

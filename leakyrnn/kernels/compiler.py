@@ -6,12 +6,20 @@ Nothing is compiled at import, and numba is not even imported: the first call co
 the compiled versions.  Options: ``nogil`` (the loops run on several threads),
 ``error_model="numpy"`` and fastmath's ``contract`` flag only (FMA; no reassociation,
 no assumptions about NaN or infinity).
+
+numba keys each cached loop on its own file's timestamp, not on the helpers inlined into
+it from the package's other files: :func:`drop_stale_cache` drops the cache index where
+any kernel source changed since it was written, so an edited helper never runs as its
+old machine code.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import sys
 import types
+from pathlib import Path
 
 import numpy as np
 
@@ -28,6 +36,11 @@ _LOOPS = ((rnn_loops, rnn_loops.LOOPS), (loss_loops, loss_loops.LOOPS))
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 prange = range  # numba.prange once imported (for _probe)
+
+# The modules whose code the compiled loops carry, and the file beside numba's cache that
+# records their sources' digest.
+_SOURCES = (blas, elementwise, loss_loops, rnn_loops, sys.modules[__name__])
+_STAMP = "leakyrnn-kernels.sha256"
 
 
 def available() -> bool:
@@ -98,9 +111,48 @@ def _prefetch() -> None:
         return lambda address: llvm_prefetch(address)
 
 
+def sources_digest() -> str:
+    """sha256 of the kernel sources (the files of ``_SOURCES``), the key of the cached machine code."""
+    digest = hashlib.sha256()
+    for module in _SOURCES:
+        digest.update(Path(module.__file__).read_bytes())
+    return digest.hexdigest()
+
+
+def drop_stale_cache(directory: Path, digest: str) -> None:
+    """Remove the kernels' numba cache index files in ``directory`` unless its stamp says they were
+    written from sources with ``digest``; then stamp it with ``digest``.
+
+    Without an index numba compiles afresh and writes a new one.  Nothing else in the
+    directory is touched; a directory that cannot be written is left as it is.
+    """
+    stamp = directory / _STAMP
+    prefixes = {Path(module.__file__).stem for module in _SOURCES}
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for index in directory.glob("*.nbi"):
+            if index.name.split(".")[0] in prefixes:
+                index.unlink(missing_ok=True)
+        directory.mkdir(parents=True, exist_ok=True)
+        written = stamp.with_name(f"{_STAMP}.{os.getpid()}.tmp")
+        written.write_text(digest)
+        os.replace(written, stamp)
+    except OSError:
+        pass
+
+
+def _cache_directory() -> Path:
+    """Where numba keeps the loops' machine code (its own choice: beside the sources, or user-wide)."""
+    from numba.core.caching import CompileResultCacheImpl
+
+    return Path(CompileResultCacheImpl(rnn_loops._forward_loop).locator.get_cache_path())
+
+
 def _compile() -> None:
     import numba
 
+    drop_stale_cache(_cache_directory(), sources_digest())
     blas.bind()
     _typed_by_dtype()
     _prefetch()
