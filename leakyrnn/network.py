@@ -175,13 +175,14 @@ class LeakyRNN(nn.Module):
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
         """W uniform in ±init_range with zero input rows; every τ = tau_init.
 
-        W is drawn on the CPU, so one generator seed gives one W on every device;
-        on the meta device nothing is drawn.
+        W is drawn on the CPU in float64, so one generator seed gives one W on every device
+        and in every dtype (rounded to it: a float32 network starts where the float64 one
+        does); on the meta device nothing is drawn.
         """
         if self.W.is_meta:
             return
         with torch.no_grad():
-            weights = torch.rand(self.W.shape, generator=generator, dtype=self.W.dtype)
+            weights = torch.rand(self.W.shape, generator=generator, dtype=torch.float64)
             self.W.copy_((2 * weights - 1) * self.init_range)
             self.W[: self.n_input] = 0
             self.tau.fill_(self.tau_init)

@@ -161,3 +161,12 @@ def test_wrong_input_shape_dtype_and_state():
         network(torch.randn(7, 4, 3, dtype=DOUBLE), torch.zeros(4, 9, dtype=DOUBLE))
     with pytest.raises(ValueError, match="at least one time step"):
         network(torch.randn(0, 4, 3, dtype=DOUBLE))
+
+
+def test_one_seed_one_initial_network_in_every_dtype():
+    """W is drawn in float64 whatever the dtype: a float32 network starts at the float64 one, rounded
+    (so a float32 run and a float64 run of one seed compare precision, not two draws)."""
+    build = {dtype: LeakyRNN(2, 10, 4, dt=0.01, dtype=dtype, generator=torch.Generator().manual_seed(3))
+             for dtype in (torch.float64, torch.float32)}
+    assert torch.equal(build[torch.float32].W, build[torch.float64].W.float())
+    assert torch.equal(build[torch.float32].tau, build[torch.float64].tau.float())
