@@ -30,6 +30,7 @@ from .simulate import simulate_walkers
 
 TRAIN_U0 = (4.0, 4.3, 4.7, 5.0, 5.3, 5.7, 6.0, 6.3)
 TEST_U0 = (4.15, 4.5, 4.85, 5.15, 5.5, 5.85, 6.15, 6.45)
+TARGETS = ("angles", "compensated")  # the CPG's angles (§4.2), or the PD-compensated reference (biped.compensation)
 FORMAT_VERSION = 1  # part of the cache key: bump it whenever the simulation or filtering code changes
 
 
@@ -97,8 +98,14 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
                  dt: float = 1e-4, integrator: str = "rk4", taps: int = 401, cutoff_hz: float = 40.0,
                  sample_hz: float = 100.0, body: BodyParams = BodyParams(), cpg: CPGParams = CPGParams(),
                  cache_dir: Optional[Union[str, Path]] = None,
-                 progress: Optional[Callable[[int, int], None]] = None) -> WalkingData:
-    """The docs/biped.md#training-data data set: walk all u0 in one batch, filter, decimate to ``sample_hz``; cached."""
+                 progress: Optional[Callable[[int, int], None]] = None, targets: str = "angles") -> WalkingData:
+    """The docs/biped.md#training-data data set: walk all u0 in one batch, filter, decimate to ``sample_hz``; cached.
+
+    ``targets="compensated"``: θ + e instead of the angles θ, the reference whose segment-law PD torques equal
+    the CPG's segment moments along its walk (``biped.compensation``, docs/pd_laws.md#compensated-targets).
+    """
+    if targets not in TARGETS:
+        raise ValueError(f"targets must be one of {', '.join(TARGETS)}, got {targets!r}")
     dt = check_dt(dt)
     check_integrator(integrator)
     step_hz = 1.0 / dt
@@ -114,6 +121,8 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
     key = {"format": FORMAT_VERSION, "seconds": float(seconds), "train_u0": train, "test_u0": test, "dt": dt,
            "integrator": integrator, "taps": taps, "cutoff_hz": float(cutoff_hz), "window": "hamming",
            "sample_hz": float(sample_hz), "body": dataclasses.asdict(body), "cpg": dataclasses.asdict(cpg)}
+    if targets != "angles":  # the angles' key stays as it was, so their cached files stay valid
+        key["targets"] = targets
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
     path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = path / f"biped_walking_{digest}.npz"
@@ -122,7 +131,8 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
             arrays = {name: stored[name] for name in stored.files}
     else:
         check_cache_folder(path.parent)
-        arrays = _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress)
+        arrays = _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress,
+                         targets)
         with atomic_writer(path) as file:
             np.savez(file, **arrays)
     n_train = len(train)
@@ -133,12 +143,23 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
                        sample_hz=float(sample_hz), seconds=float(seconds))
 
 
-def _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress) -> dict:
-    """One batched walk at the step rate, filtered and decimated: {"angles": (T, B, 4)}."""
+def _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress,
+            targets) -> dict:
+    """One batched walk at the step rate, its angles (or compensated targets) filtered and decimated:
+    {"angles": (T, B, 4)}."""
+    recorder = None
+    if targets == "compensated":
+        from .compensation import MomentRecorder
+        recorder = MomentRecorder(body, cpg)
     walk = simulate_walkers(train + test, seconds, dt=dt, integrator=integrator, record_hz=step_hz,
-                            body=body, cpg=cpg, progress=progress)
+                            body=body, cpg=cpg, progress=progress, observe=recorder)
     if walk.fell.any():
         fallen = [u for u, fell in zip(train + test, walk.fell.tolist()) if fell]
         warnings.warn(f"the CPG walker fell at u0 = {fallen}; its angles are not a walking pattern")
-    filtered = zero_phase_lowpass(walk.angles.numpy(), filter_taps)
+    reference = walk.angles
+    if recorder is not None:
+        from .closed_loop import KD, KP
+        from .compensation import compensation
+        reference = reference + compensation(recorder.pd_terms(), dt, KP, KD)[:reference.shape[0]]
+    filtered = zero_phase_lowpass(reference.numpy(), filter_taps)
     return {"angles": np.ascontiguousarray(filtered[::factor])}

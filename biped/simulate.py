@@ -120,12 +120,15 @@ def push_arrays(pushes: list):
 def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 10.0, dt: float = 1e-4,
                      integrator: str = "rk4", record_hz: float = 100.0, body: bd.BodyParams = bd.BodyParams(),
                      cpg: cp.CPGParams = cp.CPGParams(), backend: str = "auto", fall_height: float = 0.6,
-                     pushes: Sequence = (), progress: Optional[Callable[[int, int], None]] = None) -> WalkResult:
+                     pushes: Sequence = (), progress: Optional[Callable[[int, int], None]] = None,
+                     observe: Optional[Callable[[cp.WalkerState], None]] = None) -> WalkResult:
     """Walk one CPG-driven biped per entry of ``u0`` for ``seconds`` from the standing start.
 
     ``pushes``: (time s, dv m/s) pairs, whole-body horizontal velocity changes (``body.push``) of every
     walker. ``progress(steps_done, steps_total)`` is called after every chunk of steps, e.g.
     ``bar = tqdm(total=round(seconds / dt)); progress=lambda done, total: bar.update(done - bar.n)``.
+    ``observe(state)``, if given, sees the walkers' ``cpg.WalkerState`` before the first step and after
+    every step (n_steps + 1 calls; the tensors may be reused afterwards: copy what is kept).
     """
     u0 = check_u0(u0)
     dt = check_dt(dt)
@@ -139,11 +142,11 @@ def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 
     if backend == "numba":
         controller_args = (tonic.double().cpu().numpy().copy(), _fast.pack(body, cpg))
         outputs = run_numba(_fast.run_walkers, start, controller_args, dt, integrator, n_steps, record_every,
-                            fall_height, pushes, progress)
+                            fall_height, pushes, progress, observe)
     else:
         def advance(n, state):
             return cp.walker_step(body, cpg, state, tonic, dt, integrator)
-        outputs = run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes)
+        outputs = run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes, observe)
     return walk_result(WalkResult, u0, start, outputs, n_steps, record_every, dt, record_hz, integrator)
 
 
@@ -162,9 +165,10 @@ def walk_result(result_type, u0, start, outputs, n_steps, record_every, dt, reco
 
 
 def run_numba(kernel, start, controller_args: tuple, dt, integrator, n_steps, record_every, fall_height, pushes,
-              progress):
+              progress, observe=None):
     """Drive a ``_fast`` loop (``run_walkers`` or ``run_tracking``) chunk by chunk from ``start``, a
-    ``cpg.WalkerState`` or a ``body.BodyState``; returns what ``run_torch`` returns.
+    ``cpg.WalkerState`` or a ``body.BodyState``; returns what ``run_torch`` returns. With ``observe``
+    the chunks are single steps and ``observe(state)`` sees the state before the first and after each.
 
     The walkers travel as flat float64 rows of their state's tensors side by side ([q, q̇] or
     [q, q̇, u, v]); ``kernel(states, anchors, *controller_args, dt, use_rk4, first_step, n_steps,
@@ -177,14 +181,21 @@ def run_numba(kernel, start, controller_args: tuple, dt, integrator, n_steps, re
     books = numba_books(states, n_steps, record_every)
     push_steps, push_dv = push_arrays(pushes)
 
+    def state_of():
+        q, qd, *neurons = torch.from_numpy(states).split(widths, dim=1)
+        final = bd.BodyState(q, qd, torch.from_numpy(anchors))
+        return final if not neurons else cp.WalkerState(final, *neurons)
+
     def run_chunk(first, chunk):
         kernel(states, anchors, *controller_args, dt, integrator == "rk4", first, chunk, record_every, n_steps // 2,
                fall_height, push_steps, push_dv, *books)
+        if observe is not None:
+            observe(state_of())
 
-    run_in_chunks(n_steps, progress, run_chunk)
-    q, qd, *neurons = torch.from_numpy(states).split(widths, dim=1)
-    final = bd.BodyState(q, qd, torch.from_numpy(anchors))
-    return numba_outputs(final if not neurons else cp.WalkerState(final, *neurons), books)
+    if observe is not None:
+        observe(state_of())
+    run_in_chunks(n_steps, progress, run_chunk, 1 if observe is not None else CHUNK_STEPS)
+    return numba_outputs(state_of(), books)
 
 
 def numba_books(states: np.ndarray, n_steps: int, record_every: int) -> tuple:
@@ -203,12 +214,14 @@ def numba_outputs(final_state, books: tuple) -> tuple:
     return final_state, (hip, angles, contact), half_x, active, min_hip, drift
 
 
-def run_in_chunks(n_steps: int, progress: Optional[Callable[[int, int], None]], run_chunk) -> None:
-    """``run_chunk(first_step, n)`` over CHUNK_STEPS steps at a time, reporting ``progress`` after each."""
-    for first in range(0, n_steps, CHUNK_STEPS):
-        chunk = min(CHUNK_STEPS, n_steps - first)
+def run_in_chunks(n_steps: int, progress: Optional[Callable[[int, int], None]], run_chunk,
+                  chunk_steps: int = CHUNK_STEPS) -> None:
+    """``run_chunk(first_step, n)`` over ``chunk_steps`` steps at a time, reporting ``progress`` after
+    every CHUNK_STEPS steps and at the end."""
+    for first in range(0, n_steps, chunk_steps):
+        chunk = min(chunk_steps, n_steps - first)
         run_chunk(first, chunk)
-        if progress is not None:
+        if progress is not None and ((first + chunk) % CHUNK_STEPS == 0 or first + chunk == n_steps):
             progress(first + chunk, n_steps)
 
 
@@ -222,8 +235,9 @@ def with_body(state, body_state: bd.BodyState):
     return body_state if isinstance(state, bd.BodyState) else state._replace(body=body_state)
 
 
-def run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes=()):
-    """The reference loop, same recording, pushing and freezing rules as ``_fast.run_walkers``.
+def run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes=(), observe=None):
+    """The reference loop, same recording, pushing and freezing rules as ``_fast.run_walkers``;
+    ``observe(state)``, if given, sees the state before the first step and after each.
 
     ``start`` is a ``cpg.WalkerState`` or a ``body.BodyState`` (a walker with no controller state);
     ``advance(n, state)`` returns the state after global step n (e.g. ``cpg.walker_step``); ``pushes``
@@ -235,6 +249,8 @@ def run_torch(start, advance, body, n_steps, record_every, fall_height, progress
     active = torch.ones(q.shape[0], dtype=torch.bool, device=q.device)
     min_hip, drift, half_x = bd.hip_height(body, q).clone(), torch.zeros_like(q[:, 0]), torch.zeros_like(q[:, 0])
     hip, angles, contact = [], [], []
+    if observe is not None:
+        observe(state)
     for n in range(n_steps):
         q, qd, anchors = body_of(state)
         if n % record_every == 0:
@@ -254,6 +270,8 @@ def run_torch(start, advance, body, n_steps, record_every, fall_height, progress
         height = bd.hip_height(body, new_q)
         min_hip = torch.where(moving, torch.minimum(min_hip, height), min_hip)
         active = moving & (height >= fall_height)
+        if observe is not None:
+            observe(state)
         if progress is not None and ((n + 1) % CHUNK_STEPS == 0 or n + 1 == n_steps):
             progress(n + 1, n_steps)
     recorded = (torch.stack(hip).cpu(), torch.stack(angles).cpu(), torch.stack(contact).cpu())

@@ -113,6 +113,7 @@ class TrainConfig:
     plot_every: int = 500  # 0: no figures
     checkpoint_every: int = 1000
     seconds: float = 10.0  # the biped task's pattern length
+    targets: str = "angles"  # the biped task's targets: the CPG's angles or "compensated" (biped.data.TARGETS)
 
     def __post_init__(self):
         if self.optimizer not in OPTIMIZERS:
@@ -125,7 +126,7 @@ class TrainConfig:
         """What runs must share to train in one population (one batched forward per epoch)."""
         return (self.task, self.epochs, self.activation, self.hidden, self.dt, self.grad_threshold,
                 self.segment_length, self.loss, self.dtype, self.device, self.eval_every, self.plot_every,
-                self.checkpoint_every, self.seconds)
+                self.checkpoint_every, self.seconds, self.targets)
 
     @classmethod
     def for_task(cls, task: str = "figure8", **settings) -> "TrainConfig":

@@ -51,6 +51,8 @@ TRAIN_CASES = [
     (["--loss", "xent", "--activation", "linear"], "the cross-entropy cost (3.13) needs output activations"),
     (["--dropout", "groups", "--hidden", "5"], "n_hidden"),
     (["--tau-init", "0.5"], "tau_init (0.5) must be >= tau_min (1.0)"),
+    (["--targets", "joints"], "invalid choice 'joints'"),
+    (["--targets", "compensated"], "--targets compensated is for --task biped only"),
     (["--task", "biped", "--dt", "0.02"], "the biped's data is sampled at dt = 0.01 s; --dt 0.02 does not match"),
     (["--dt", "200"], "--dt 200 leaves no time step in a figure-8 pattern (64 time units): dt must be at most 128"),
     (["--dt", "1e-300"], "more than this machine's"),

@@ -56,7 +56,7 @@ def test_a_changed_parameter_is_never_served_from_cache(tmp_path, monkeypatch):
     monkeypatch.setattr(data, "simulate_walkers", lambda *a, **k: calls.append(k) or original(*a, **k))
     walking_data(**TINY, cache_dir=tmp_path)
     changes = [dict(cutoff_hz=30.0), dict(taps=201), dict(body=BodyParams(kg=12000.0)),
-               dict(seconds=0.06), dict(train_u0=(4.0, 5.1))]
+               dict(seconds=0.06), dict(train_u0=(4.0, 5.1)), dict(targets="compensated")]
     for n, change in enumerate(changes, start=2):
         walking_data(**{**TINY, **change}, cache_dir=tmp_path)
         assert len(calls) == n, change
@@ -80,3 +80,5 @@ def test_bad_input_is_refused(tmp_path):
         walking_data(**{**TINY, "test_u0": (float("nan"),)}, cache_dir=tmp_path)
     with pytest.raises(ValueError, match="integrator"):
         walking_data(**TINY, integrator="heun", cache_dir=tmp_path)
+    with pytest.raises(ValueError, match="targets must be one of angles, compensated"):
+        walking_data(**TINY, targets="torques", cache_dir=tmp_path)

@@ -39,6 +39,7 @@ from leakyrnn.tasks.figure8 import PERIOD, PERIODS
 from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
 from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, TrainConfig, TrainingInterrupted, fit,
                                fit_population, parse_dropout)
+from biped.data import TARGETS
 from biped.task import biped_task
 
 TASKS = tuple(TASK_DEFAULTS)
@@ -66,13 +67,15 @@ def check_size(config: TrainConfig, runs: int) -> None:
 
 def build_task(config: TrainConfig):
     """The task's training and test sets; the biped's data is recorded once, then cached."""
+    if config.task != "biped" and config.targets != "angles":
+        raise ValueError(f"--targets {config.targets} is for --task biped only")
     if config.task == "figure8":
         return figure8_task(config.dt)
     if config.task == "figure8_single":  # Figure 3.6: train on θ = 0 alone, test on θ = π/8
         return figure8_task(config.dt, count=1)
     if abs(BIPED_DT - config.dt) > 1e-12:
         raise ValueError(f"the biped's data is sampled at dt = {BIPED_DT:g} s; --dt {config.dt:g} does not match")
-    return biped_task(config.seconds, sample_hz=1 / BIPED_DT)
+    return biped_task(config.seconds, sample_hz=1 / BIPED_DT, targets=config.targets)
 
 
 def dropout(text: str):
@@ -133,6 +136,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     setting("dt", positive_float, "Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
     setting("seconds", positive_float, "biped: seconds of walking in each training pattern (100 samples a second; "
             "Tables 4.1-4.5 trained on 5)")
+    setting("targets", choice(TARGETS), "biped: what the network learns, the CPG's angles (§4.2) or the "
+            "compensated reference whose segment-law PD torques are the CPG's (docs/pd_laws.md#compensated-targets)")
     setting("tau_init", positive_float)
     setting("init_range", positive_float, "initial W uniform in ±this")
     setting("segment_length", positive_int, "keep the trajectory only every this many steps and recompute it "
