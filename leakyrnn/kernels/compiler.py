@@ -16,13 +16,13 @@ old machine code.
 from __future__ import annotations
 
 import hashlib
-import os
 import sys
 import types
 from pathlib import Path
 
 import numpy as np
 
+from ..checkpoint import atomic_writer
 from . import blas, elementwise, loss_loops, rnn_loops
 from .switches import lock, state
 
@@ -134,10 +134,8 @@ def drop_stale_cache(directory: Path, digest: str) -> None:
         for index in directory.glob("*.nbi"):
             if index.name.split(".")[0] in prefixes:
                 index.unlink(missing_ok=True)
-        directory.mkdir(parents=True, exist_ok=True)
-        written = stamp.with_name(f"{_STAMP}.{os.getpid()}.tmp")
-        written.write_text(digest)
-        os.replace(written, stamp)
+        with atomic_writer(stamp) as file:
+            file.write(digest.encode())
     except OSError:
         pass
 
