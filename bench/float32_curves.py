@@ -33,9 +33,10 @@ def milestones(last: int) -> list[int]:
     return epochs + [last]
 
 
-def at_epoch(curves: dict, epoch: int) -> tuple[float, float]:
-    index = [int(e) for e in curves["epoch"]].index(epoch)
-    return curves["train_error"][index], curves["test_error"][index]
+def errors_by_epoch(curves: dict) -> dict[int, tuple[float, float]]:
+    """epoch → (training error, test error) of a run's ``curves.csv``."""
+    return {int(epoch): (train, test)
+            for epoch, train, test in zip(curves["epoch"], curves["train_error"], curves["test_error"])}
 
 
 def main(argv=None) -> None:
@@ -46,7 +47,8 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     runs = {name: read_curves(folder / "curves.csv") for name, folder in
             (("float64", args.float64), ("float32", args.float32))}
-    shared = sorted({int(e) for e in runs["float64"]["epoch"]} & {int(e) for e in runs["float32"]["epoch"]})
+    errors = {name: errors_by_epoch(curves) for name, curves in runs.items()}
+    shared = sorted(errors["float64"].keys() & errors["float32"].keys())
     if not shared:
         parser.error("the two runs share no evaluated epoch")
     print(f"{'epoch':>8} {'train f64':>11} {'train f32':>11} {'rel. diff':>10} "
@@ -54,7 +56,7 @@ def main(argv=None) -> None:
     for epoch in milestones(shared[-1]):
         if epoch not in shared:
             continue
-        (train64, test64), (train32, test32) = at_epoch(runs["float64"], epoch), at_epoch(runs["float32"], epoch)
+        (train64, test64), (train32, test32) = errors["float64"][epoch], errors["float32"][epoch]
         print(f"{epoch:>8} {train64:11.5f} {train32:11.5f} {(train32 - train64) / train64:+10.2%} "
               f"{test64:11.5f} {test32:11.5f} {(test32 - test64) / test64:+10.2%}")
     if args.out:
