@@ -17,6 +17,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+from .comparison_figure import draw_configurations
 from .training import TrainConfig, read_curves
 
 
@@ -64,39 +65,31 @@ def run_result(label: str, run_dir: Path) -> dict:
             "curves": read_curves(run_dir / "curves.csv")}
 
 
+def configuration_of(label: str) -> str:
+    """A run's label without its seed: the configuration the seeds repeat."""
+    return ", ".join(part for part in label.split(", ") if not part.startswith("seed=")) or "run"
+
+
 def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, Path]:
-    """Overlay the runs' curves in ``comparison.png`` and tabulate them in ``table.md``.
+    """Draw the runs' curves in ``comparison.png`` (one colour per configuration, its seeds as a
+    band: :mod:`leakyrnn.comparison_figure`) and tabulate every run in ``table.md``.
 
     ``results`` are :func:`run_result` dicts, in the order the table lists them.
     """
-    from matplotlib.figure import Figure  # here, not at import: it costs a second of every command's start-up
-
-    figure = Figure(figsize=(12, 4.5))
-    train_axis, test_axis = figure.subplots(1, 2, sharey=True)
+    configurations: dict[str, list[dict]] = {}
     rows = ["| run | final train | best train | final test | best test (epoch) | epochs |",
             "|---|---|---|---|---|---|"]
-    for index, result in enumerate(results):
-        label, summary, curves = result["label"], result["summary"], result["curves"]
-        color = f"C{index % 10}"
-        train_axis.plot(curves["epoch"], curves["train_error"], color=color, label=label)
-        test_axis.plot(curves["epoch"], curves["test_error"], color=color, label=label)
+    for result in results:
+        label, summary = result["label"], result["summary"]
+        configurations.setdefault(configuration_of(label), []).append(result["curves"])
         diverged = summary["diverged"]
         rows.append(f"| {label} | {_format(summary['final_train_error'], diverged)} "
                     f"| {_format(summary['best_train_error'], diverged)} "
                     f"| {_format(summary['final_test_error'], diverged)} "
                     f"| {_format(summary['best_test_error'], diverged)} ({summary['best_test_epoch']}) "
                     f"| {summary['epochs_run']} |")
-    for axis, name in ((train_axis, "training"), (test_axis, "test")):
-        axis.set_title(f"{name} error (2.16)")
-        axis.set_xlabel("epoch")
-        axis.set_yscale("log")
-        axis.grid(True, which="both", alpha=0.3)
-    train_axis.set_ylabel("mean error per pattern")
-    test_axis.legend(fontsize=8)
-    figure.suptitle(title)
-    figure.tight_layout()
     picture, table = out_dir / "comparison.png", out_dir / "table.md"
-    figure.savefig(picture, dpi=110)
+    draw_configurations(list(configurations.items()), title, picture, dpi=110)
     note = "\n\n`*`: the run diverged (stopped early); its best errors are from before it did.\n"
     table.write_text(f"# {title}\n\n" + "\n".join(rows) + note)
     return picture, table

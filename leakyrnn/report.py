@@ -17,18 +17,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import statistics
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from .studies import STUDIES, Study  # noqa: E402
-from .training import TrainConfig, read_curves  # noqa: E402
+from .claims import CHECKS, Verdict, close, number
+from .comparison_figure import draw_configurations
+from .studies import STUDIES, Study
+from .checkpoint import load_checkpoint
+from .training import CHECKPOINT_KEYS, TrainConfig, read_curves
 
 # Thesis Tables 4.1-4.5: activation → threshold ("inf" / "10") → c → (train, test, diverged).
 _C = (0.001, 0.01, 0.1, 1.0)
@@ -58,15 +57,6 @@ TABLE_STUDY = {"Table 4.1": "table4.1-4.3", "Table 4.2": "table4.1-4.3", "Table 
                "Table 4.4": "table4.4-4.5", "Table 4.5": "table4.4-4.5"}
 
 
-def _number(value) -> float:
-    """A summary value: NaN for null, NaN, ±Infinity or anything else that is not a finite number."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return math.nan
-    return value if math.isfinite(value) else math.nan
-
-
 def read_summary(path: Path) -> dict:
     """summary.json, whether it writes NaN/Infinity (Python's json) or null."""
     return json.loads(path.read_text())
@@ -88,7 +78,7 @@ class Group:
     runs: list
 
     def values(self, key: str) -> list[float]:
-        return [_number(run.summary.get(key)) for run in self.runs]
+        return [number(run.summary.get(key)) for run in self.runs]
 
     def mean(self, key: str) -> float:
         finite = [v for v in self.values(key) if not math.isnan(v)]
@@ -102,24 +92,36 @@ class Group:
     def diverged(self) -> int:
         return sum(bool(run.summary.get("diverged")) for run in self.runs)
 
-    def at_epoch(self, epoch: int, key: str = "train_error") -> float:
-        """The seeds' mean error at the last evaluation at or before ``epoch``."""
-        found = []
-        for run in self.runs:
-            rows = [value for e, value in zip(run.curves["epoch"], run.curves[key]) if e <= epoch]
-            if rows and run.curves["epoch"][len(rows) - 1] == epoch:
-                found.append(rows[-1])
-        return statistics.fmean(found) if found else math.nan
-
 
 def read_runs(part_dir: Path) -> list[Run]:
-    """The runs of a part: a grid's run folders, or the part folder itself when it was a single run."""
+    """The runs of a part: a grid's run folders, or the part folder itself when it was a single run.
+    A run still training (no summary.json) is read as its checkpoint left it: :func:`progress_summary`."""
     runs = []
-    single = [part_dir / "summary.json"] if (part_dir / "summary.json").exists() else []
-    for summary_path in single + sorted(part_dir.glob("*/summary.json")):
-        summary = read_summary(summary_path)
-        runs.append(Run(summary["config"], summary, read_curves(summary_path.parent / "curves.csv")))
+    folders = [part_dir] if (part_dir / "curves.csv").exists() else []
+    for folder in folders + sorted(path.parent for path in part_dir.glob("*/curves.csv")):
+        if (folder / "summary.json").exists():
+            summary = read_summary(folder / "summary.json")
+            runs.append(Run(summary["config"], summary, read_curves(folder / "curves.csv")))
+        elif (folder / "checkpoint.pt").exists():
+            summary, curves = progress_summary(folder)
+            runs.append(Run(summary["config"], summary, curves))
     return runs
+
+
+def progress_summary(folder: Path) -> tuple[dict, dict]:
+    """A run in progress as its checkpoint left it: summary.json's fields from the checkpoint
+    (``epochs_run`` its epoch, ``in_progress`` true), and the curves up to that epoch, which a
+    resume continues."""
+    state = load_checkpoint(folder / "checkpoint.pt", keys=CHECKPOINT_KEYS)
+    epoch, errors, best = int(state["epoch"]), state.get("errors", {}), state["best"]
+    curves = read_curves(folder / "curves.csv")
+    kept = sum(1 for e in curves["epoch"] if e <= epoch)
+    summary = {"final_train_error": errors.get("train"), "final_test_error": errors.get("test"),
+               "best_train_error": best.get("train_error"), "best_train_epoch": best.get("train_epoch"),
+               "best_test_error": best.get("test_error"), "best_test_epoch": best.get("test_epoch"),
+               "epochs_run": epoch, "diverged": bool(state["diverged"]), "wall_time_s": state["elapsed_s"],
+               "final_errors": errors.get("final", {}), "config": state["config"], "in_progress": True}
+    return summary, {key: values[:kept] for key, values in curves.items()}
 
 
 def group_runs(runs: list[Run]) -> list[Group]:
@@ -173,174 +175,26 @@ def study_table(groups: list[Group]) -> str:
 
 
 def draw(groups: list[Group], title: str, path: Path) -> None:
-    """Each group's mean curve over its seeds, with the band between the lowest and highest seed."""
-    figure, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
-    for index, group in enumerate(groups):
-        for axis, key in zip(axes, ("train_error", "test_error")):
-            epochs, low, mean, high = _band(group, key)
-            axis.plot(epochs, mean, color=f"C{index % 10}", label=group.label)
-            if len(group.runs) > 1:
-                axis.fill_between(epochs, low, high, color=f"C{index % 10}", alpha=0.15)
-    for axis, name in zip(axes, ("training", "test")):
-        axis.set_title(f"{name} error (2.16)")
-        axis.set_xlabel("epoch")
-        axis.set_yscale("log")
-        axis.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("mean error per pattern")
-    axes[1].legend(fontsize=7)
-    figure.suptitle(title)
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=90)
-    plt.close(figure)
+    """Each configuration in its colour, its seeds as a band (:mod:`leakyrnn.comparison_figure`)."""
+    draw_configurations([(group.label, [run.curves for run in group.runs]) for group in groups], title, path, dpi=90)
 
 
-def _band(group: Group, key: str):
-    """Epochs every seed reached (a diverged seed ends its band early: the rest carry on)."""
-    by_epoch: dict[int, list[float]] = {}
-    for run in group.runs:
-        for epoch, value in zip(run.curves["epoch"], run.curves[key]):
-            by_epoch.setdefault(int(epoch), []).append(value)
-    epochs = sorted(by_epoch)
-    return (epochs, [min(by_epoch[e]) for e in epochs], [statistics.fmean(by_epoch[e]) for e in epochs],
-            [max(by_epoch[e]) for e in epochs])
-
-
-# ---- verdicts: each check reads the groups of a study's parts and returns (holds, what was measured) ----
-
-def _by(groups, **settings):
-    for group in groups:
-        if all(_close(group.settings.get(k), v) for k, v in settings.items()):
-            return group
-    raise KeyError(f"no configuration {settings} among {[g.label for g in groups]}")
-
-
-def _close(a, b):
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
-        return math.isclose(a, b, rel_tol=1e-9)
-    return a == b
-
-
-def _final(group):
-    return group.mean("final_train_error")
-
-
-def _best_of(groups, key="final_train_error"):
-    finite = [g for g in groups if not math.isnan(g.mean(key))]
-    return min(finite, key=lambda g: g.mean(key))
-
-
-def _unstable(group, factor=1.5):
-    """Diverged in some seed, or ending well above its own best (oscillating / blown up)."""
-    return group.diverged > 0 or group.mean("final_train_error") > factor * group.mean("best_train_error")
-
-
-def _check_fig3_3(parts):
-    groups = parts["lr"]
-    best = _best_of(groups)
-    c10 = _by(groups, lr=10.0)
-    slow = [_by(groups, lr=c) for c in (0.1, 0.3)]
-    return [("c = 1 is the best learning constant", _close(best.settings["lr"], 1.0),
-             f"lowest mean final training error: {best.label} ({_final(best):.4f})"),
-            ("c = 10 oscillates / blows up", _unstable(c10) or _final(c10) > 2 * _final(_by(groups, lr=1.0)),
-             f"c = 10: final {_final(c10):.4f}, best {c10.mean('best_train_error'):.4f}, "
-             f"diverged {c10.diverged}/{len(c10.runs)}"),
-            ("c = 0.1 and 0.3 postpone convergence", all(_final(g) > _final(_by(groups, lr=1.0)) for g in slow),
-             ", ".join(f"{g.label}: {_final(g):.4f}" for g in slow) + f" vs c = 1: {_final(_by(groups, lr=1.0)):.4f}")]
-
-
-def _baseline(parts):
-    return parts["baseline"][0]
-
-
-def _check_dbd(parts, capped_name="dbd"):
-    groups, base = parts[capped_name], _baseline(parts)
-    big = [g for g in groups if _close(g.settings.get("dbd_lambda"), 0.2) and g.settings.get("error_cap") is not None]
-    small = [g for g in groups if _close(g.settings.get("dbd_lambda"), 0.01)]
-    checks = []
-    if big:
-        b = big[0]
-        checks.append(("Λ = 0.2 with the cap beats the constant c = 1", _final(b) < _final(base),
-                       f"Λ = 0.2 capped: {_final(b):.4f} vs c = 1: {_final(base):.4f}"))
-        if small:
-            checks.append(("Λ = 0.2 with the cap beats Λ = 0.01", all(_final(b) < _final(s) for s in small),
-                           ", ".join(f"{s.label}: {_final(s):.4f}" for s in small)))
-    return checks
-
-
-def _check_fig3_9(parts):
-    groups, base = parts["dbd"], _baseline(parts)
-    return [("delta-bar-delta on eight patterns does not beat c = 1 (unstable)",
-             all(_final(g) >= _final(base) or _unstable(g) for g in groups),
-             ", ".join(f"{g.label}: final {_final(g):.4f}, best {g.mean('best_train_error'):.4f}, "
-                       f"diverged {g.diverged}/{len(g.runs)}" for g in groups) + f"; c = 1: {_final(base):.4f}")]
-
-
-def _check_fig3_10(parts):
-    groups = parts["momentum"]
-    a0, a9 = _by(groups, momentum=0.0), _by(groups, momentum=0.9)
-    return [("every momentum constant converges", all(g.diverged == 0 for g in groups),
-             f"diverged: {sum(g.diverged for g in groups)} of {sum(len(g.runs) for g in groups)} runs"),
-            ("a = 0.9 accelerates training", _final(a9) < _final(a0),
-             f"a = 0.9: {_final(a9):.4f} vs a = 0: {_final(a0):.4f}"),
-            ("a = 0.9 generalises worse than a = 0", a9.mean("final_test_error") > a0.mean("final_test_error"),
-             f"final test a = 0.9: {a9.mean('final_test_error'):.4f} vs a = 0: {a0.mean('final_test_error'):.4f}")]
-
-
-def _check_fig3_13(parts):
-    groups, base = parts["xent"], _baseline(parts)
-    large = [_by(groups, lr=c) for c in (0.2, 0.4)]
-    small = [_by(groups, lr=c) for c in (0.01, 0.02, 0.06)]
-    return [("cross-entropy at c = 0.2 and 0.4 beats the MSE at c = 1 (training and test)",
-             all(_final(g) < _final(base) and g.mean("final_test_error") < base.mean("final_test_error")
-                 for g in large),
-             ", ".join(f"{g.label}: {_final(g):.4f} / {g.mean('final_test_error'):.4f}" for g in large)
-             + f" vs MSE c = 1: {_final(base):.4f} / {base.mean('final_test_error'):.4f}"),
-            ("small c (0.01, 0.02, 0.06) train slower", all(_final(s) > max(_final(g) for g in large) for s in small),
-             ", ".join(f"{g.label}: {_final(g):.4f}" for g in small))]
-
-
-def _check_penalty(parts, name):
-    groups = parts[name]
-    none, big = _by(groups, **{name: 0.0}), _by(groups, **{name: 0.05})
-    return [(f"{name.upper()} does not accelerate training", all(_final(g) >= _final(none) for g in groups if g is not none),
-             ", ".join(f"{g.label}: {_final(g):.4f}" for g in groups)),
-            (f"Λ = 0.05 prevents convergence / oscillates", _final(big) > 2 * _final(none) or _unstable(big),
-             f"Λ = 0.05: {_final(big):.4f} vs Λ = 0: {_final(none):.4f}")]
-
-
-def _check_fig3_22(parts):
-    groups = parts["dropout"]
-    half, none = _by(groups, dropout="random:0.5"), _by(groups, dropout="none")
-    small = [_by(groups, dropout=f"random:{p}") for p in ("0.033", "0.066")]
-    return [("p = 0.5 does not converge", _final(half) > 2 * _final(none),
-             f"p = 0.5: {_final(half):.4f} vs no dropout: {_final(none):.4f}"),
-            ("small drop rates train better than big ones", all(_final(s) < _final(half) for s in small),
-             ", ".join(f"{g.label}: {_final(g):.4f}" for g in small))]
-
-
-CHECKS = {"fig3.3": _check_fig3_3, "fig3.6": _check_dbd, "fig3.9": _check_fig3_9, "fig3.10": _check_fig3_10,
-          "fig3.13": _check_fig3_13, "fig3.16": lambda p: _check_penalty(p, "l1"),
-          "fig3.19": lambda p: _check_penalty(p, "l2"), "fig3.22": _check_fig3_22}
-
-
-def verdict(study: Study, parts: dict[str, list[Group]]) -> list[str]:
-    """One line per check: agrees / differs, with what was measured."""
+def verdicts(study: Study, parts: dict[str, list[Group]]) -> list[Verdict] | str:
+    """The study's claims judged over the seeds (:mod:`leakyrnn.claims`), or why they cannot be."""
     check = CHECKS.get(study.name)
     if check is None:
         return []
     try:
-        results = check(parts)
-    except (KeyError, ValueError) as error:  # a reduced grid (--lr overridden) lacks a configuration
-        return [f"- **not judged**: the runs lack a configuration the claim needs ({error})"]
-    return [f"- **{'agrees' if holds else 'differs'}** — {claim}: {measured}" for claim, holds, measured in results]
+        return check(parts)
+    except KeyError as error:  # a reduced grid (--lr overridden) lacks a configuration
+        return f"not judged: the runs lack a configuration the claims need ({error})"
 
 
 def wall_time(runs: list[Run]) -> float:
     """A part's training time: its populations ran one after another, and a population's runs share
     one wall time."""
-    return sum({round(_number(run.summary.get("wall_time_s")), 6) for run in runs
-                if not math.isnan(_number(run.summary.get("wall_time_s")))})
+    return sum({round(number(run.summary.get("wall_time_s")), 6) for run in runs
+                if not math.isnan(number(run.summary.get("wall_time_s")))})
 
 
 def thesis_table(name: str, groups: list[Group]) -> str:
@@ -359,25 +213,46 @@ def thesis_table(name: str, groups: list[Group]) -> str:
 
 
 def _ours(groups, activation, c, threshold, epochs) -> str:
+    """Our cell: the seeds' mean train / test error at the table's epoch (or the last one reached),
+    a stopped run counting with its lowest errors (as the thesis gives its stopped runs'), and how
+    many seeds stopped (*)."""
     wanted = None if threshold == "inf" else 10.0
     for group in groups:
         config = group.runs[0].config
-        if (config.get("activation") == activation and _close(config.get("lr"), c)
-                and _close(config.get("grad_threshold"), wanted)):
-            run = group.runs[0]
-            reached = int(run.summary.get("epochs_run") or 0)
-            if run.summary.get("diverged"):  # the thesis gives a stopped run's lowest errors
-                return (f"{_number(run.summary.get('best_train_error')):.3f}* / "
-                        f"{_number(run.summary.get('best_test_error')):.3f}* (stopped at {reached})")
-            if reached >= epochs:
-                train, test = group.at_epoch(epochs), group.at_epoch(epochs, "test_error")
-                return f"{train:.3f} / {test:.3f}"
-            return (f"{_number(run.summary.get('final_train_error')):.3f} / "
-                    f"{_number(run.summary.get('final_test_error')):.3f} (at {reached})")
+        if (config.get("activation") == activation and close(config.get("lr"), c)
+                and close(config.get("grad_threshold"), wanted)):
+            trains, tests, stopped = [], [], 0
+            for run in group.runs:
+                if run.summary.get("diverged"):
+                    stopped += 1
+                    trains.append(number(run.summary.get("best_train_error")))
+                    tests.append(number(run.summary.get("best_test_error")))
+                else:
+                    trains.append(_up_to(run, epochs, "train_error"))
+                    tests.append(_up_to(run, epochs, "test_error"))
+            reached = min(int(number(run.summary.get("epochs_run")) or 0) for run in group.runs
+                          if not run.summary.get("diverged")) if stopped < len(group.runs) else None
+            star = f" ({stopped}/{len(group.runs)}*)" if stopped else ""
+            at = "" if reached is None or reached >= epochs else f" at {reached}"
+            return f"{_mean(trains):.3f} / {_mean(tests):.3f}{star}{at}"
     return "not run"
 
 
-def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Path) -> str:
+def _up_to(run: Run, epochs: int, key: str) -> float:
+    """The run's error at its last evaluation at or before ``epochs``."""
+    rows = [value for epoch, value in zip(run.curves["epoch"], run.curves[key]) if epoch <= epochs]
+    return rows[-1] if rows else math.nan
+
+
+def _mean(values: list[float]) -> float:
+    finite = [v for v in values if not math.isnan(v)]
+    return statistics.fmean(finite) if finite else math.nan
+
+
+def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Path,
+                  pictures: bool = True) -> tuple[str, list[Verdict] | str]:
+    """The study's section of the report, and its verdicts (for the summary table); ``pictures``
+    false leaves the pictures as they are (the text is the same)."""
     lines = [f"## {study.source} — `{study.name}`", "", f"Varied: {study.varied}.", "",
              f"> {study.claim} — thesis, {study.source}", ""]
     parts = {part: group_runs(read_runs(study_dir / part)) for part, _ in study.parts}
@@ -385,9 +260,10 @@ def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Pat
     if not ran:
         lines += [f"**Not run** here: the preset trains {study.runs()} runs × {study.epochs} epochs, about "
                   f"{study.estimated_seconds() / 3600:.1f} h on one core (`{study.command()}`).", ""]
-        return "\n".join(lines)
+        return "\n".join(lines), "not run"
     all_runs = [run for part in ran for run in read_runs(study_dir / part)]
     epochs = sorted({int(run.config.get("epochs", 0)) for run in all_runs})
+    reached = max(int(number(run.summary.get("epochs_run")) or 0) for run in all_runs)
     seeds = sorted({run.config.get("seed") for run in all_runs})
     windows = sorted({run.config.get("divergence_window", TrainConfig.divergence_window) for run in all_runs})
     window_flag = "" if windows == [TrainConfig.divergence_window] else f" --divergence-window {','.join(map(str, windows))}"
@@ -395,46 +271,71 @@ def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Pat
                                                  and not window_flag
                                                  else f" run here with `--epochs {','.join(map(str, epochs))}"
                                                       f" --seed {','.join(map(str, seeds))}{window_flag}`") + ".",
-              f"Training wall time here: {sum(wall_time(read_runs(study_dir / p)) for p in ran):.0f} s "
-              f"(2 shared cores).", "", study.note, ""]
+              f"Training wall time: {sum(wall_time(read_runs(study_dir / p)) for p in ran):.0f} s "
+              f"(populations on 2 cores; the sum of each population's wall time).", "", study.note, ""]
     for part, groups in ran.items():
         picture = picture_dir / f"{study.name}-{part}.png"
-        draw(groups, f"{study.source}: {part}", picture)
+        if pictures:
+            draw(groups, f"{study.source}: {part}", picture)
         lines += [f"### part `{part}`", "", f"![{study.source} {part}]({picture.relative_to(doc_dir)})", "",
                   study_table(groups), ""]
     if study.name.startswith("table"):
         groups = [g for gs in ran.values() for g in gs]
         for name, target in TABLE_STUDY.items():
             if target == study.name:
-                lines += [f"### {name} beside ours (train / test; `*` stopped, its lowest errors)", "",
+                lines += [f"### {name} beside ours (train / test, mean over the seeds; `*` stopped, with its "
+                          "lowest errors; 'at N': the epoch our runs have reached)", "",
                           thesis_table(name, groups), ""]
     missing = [part for part in parts if part not in ran]
     if missing:
         lines += [f"Parts not run: {', '.join(missing)}.", ""]
-    lines += ["Verdict:", "", *(verdict(study, ran) or ["- see the tables above"])]
-    if max(epochs) < study.epochs:
-        lines += [f"- these verdicts judge {max(epochs)} of the thesis's {study.epochs} epochs (reduced cost): "
+    judged = verdicts(study, ran)
+    if isinstance(judged, str):
+        lines += ["Verdict:", "", f"- {judged}"]
+    else:
+        lines += ["Verdict:", "", *([f"- {v.line()}" for v in judged] or ["- see the tables above"])]
+    if reached < study.epochs:
+        lines += [f"- these verdicts judge {reached} of the thesis's {study.epochs} epochs (reduced cost): "
                   "where they differ, the shorter training is the first reason to suspect"]
     lines.append("")
-    return "\n".join(lines)
+    return "\n".join(lines), judged
 
 
-def build(runs_dirs, out: Path, extra_sections: list[str] = ()) -> str:
-    """The whole document; pictures go to ``<out's folder>/<out's stem>/``."""
+def summary_table(judged: dict[Study, list[Verdict] | str]) -> str:
+    """One line per claim: study, claim, ours, verdict."""
+    rows = ["| study | claim | ours | verdict |", "|---|---|---|---|"]
+    for study, verdicts_of in judged.items():
+        if isinstance(verdicts_of, str):
+            rows.append(f"| {study.source} | {study.claim[:80]}… | {verdicts_of} | — |")
+            continue
+        for v in verdicts_of:
+            rows.append(f"| {study.source} | {v.claim} | {v.ours} | "
+                        f"{'agrees' if v.agrees else 'differs'} ({v.held} of {v.seeds} seeds) |")
+    return "\n".join(rows)
+
+
+def build(runs_dirs, out: Path, extra_sections: list[str] = (), pictures: bool = True, command: str = "") -> str:
+    """The whole document: the summary table of every claim, one section per study, then
+    ``extra_sections`` (the chapter-4 evidence); pictures go to ``<out's folder>/<out's stem>/``.
+    ``command`` is the command line that made it, quoted in its first paragraph."""
     runs_dirs = [Path(runs_dirs)] if isinstance(runs_dirs, (str, Path)) else [Path(d) for d in runs_dirs]
     doc_dir = out.parent
     picture_dir = doc_dir / out.stem
-    sections = ["# Reproducing the thesis", "",
-                f"Generated by `python -m leakyrnn.report` from the run folders of "
-                "`python train.py --study NAME --logdir RUNS/NAME` (see `python train.py --study list`). "
-                "Means ± standard deviations are over the seeds listed; the thesis ran one network per "
-                "configuration.", ""]
-    sections += list(extra_sections)
+    sections, judged = [], {}
     for study in STUDIES.values():
         found = [d / study.name for d in runs_dirs if (d / study.name).is_dir()]
-        sections.append(study_section(study, found[0] if found else runs_dirs[0] / study.name,
-                                      picture_dir, doc_dir))
-    return "\n".join(sections)
+        text, judged[study] = study_section(study, found[0] if found else runs_dirs[0] / study.name,
+                                            picture_dir, doc_dir, pictures)
+        sections.append(text)
+    head = ["# Reproducing the thesis", "",
+            f"Generated by `{command or 'python -m leakyrnn.report'}` from the run folders of "
+            "`python train.py --study NAME --logdir RUNS/NAME` (see `python train.py --study list`), "
+            "whose summaries and curves docs/results keeps (`python bench/keep_results.py RUNS docs/results`). "
+            "Means ± standard deviations are over the seeds listed; the thesis ran one network per "
+            "configuration. A claim agrees when it holds in more than half of the seeds "
+            "(leakyrnn/claims.py says what each test measures).", "",
+            "## Every claim", "", summary_table({s: v for s, v in judged.items() if v != []}), ""]
+    return "\n".join(head + sections + list(extra_sections))
 
 
 def main(argv=None) -> int:
@@ -444,12 +345,16 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/reproduction.md"))
     parser.add_argument("--include", type=Path, action="append", default=[],
                         help="a markdown file to insert after the introduction (generated evidence)")
+    parser.add_argument("--no-pictures", action="store_true", help="write the text only (the pictures stay)")
     args = parser.parse_args(argv)
     for runs_dir in args.runs_dirs:
         if not runs_dir.is_dir():
             print(f"report: error: {runs_dir} is not a folder of study runs", file=sys.stderr)
             return 2
-    text = build(args.runs_dirs, args.out, [path.read_text() for path in args.include])
+    command = shlex.join(["python", "-m", "leakyrnn.report", *map(str, args.runs_dirs),
+                          *(item for path in args.include for item in ("--include", str(path)))])
+    text = build(args.runs_dirs, args.out, [path.read_text() for path in args.include],
+                 pictures=not args.no_pictures, command=command)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     temporary = args.out.with_suffix(".tmp")
     temporary.write_text(text + "\n")

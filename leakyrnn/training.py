@@ -68,6 +68,7 @@ from .tasks import SequenceTask
 from .tensorboard import write_error_layout
 
 OPTIMIZERS = ("gd", "momentum", "dbd", "adam")
+UPDATES = ("epoch", "pattern")  # one step per epoch on the whole set, or one per training pattern
 WEIGHT_LIMIT = 1e12  # |W| or |τ| beyond this is divergence (rule 2): healthy figure-8 runs stay below 100
 CHECKPOINT_KEYS = ("config", "model", "optimizer", "epoch", "elapsed_s", "best", "best_model", "diverged")
 OBJECTIVES = {"mse": pattern_errors, "xent": pattern_cross_entropies}  # what each loss trains on
@@ -114,6 +115,9 @@ class TrainConfig:
     checkpoint_every: int = 1000
     seconds: float = 10.0  # the biped task's pattern length
     targets: str = "angles"  # the biped task's targets: the CPG's angles or "compensated" (biped.data.TARGETS)
+    update: str = "epoch"  # one step per epoch on all patterns, or "pattern": one per training pattern in order
+    grad_scale: float = 1.0  # the step takes grad_scale times ∂E/∂W, ∂E/∂τ (chapter 4's reading: dt)
+    threshold_scale: float = 1.0  # (4.9) compares ‖z(k)‖ / threshold_scale with the threshold (reading: dt)
 
     def __post_init__(self):
         if self.optimizer not in OPTIMIZERS:
@@ -121,12 +125,18 @@ class TrainConfig:
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
         parse_dropout(self.dropout)
+        if self.update not in UPDATES:
+            raise ValueError(f"update must be one of {', '.join(UPDATES)}, got {self.update!r}")
+        for name in ("grad_scale", "threshold_scale"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
     def shape_key(self) -> tuple:
         """What runs must share to train in one population (one batched forward per epoch)."""
         return (self.task, self.epochs, self.activation, self.hidden, self.dt, self.grad_threshold,
                 self.segment_length, self.loss, self.dtype, self.device, self.eval_every, self.plot_every,
-                self.checkpoint_every, self.seconds, self.targets)
+                self.checkpoint_every, self.seconds, self.targets, self.update, self.threshold_scale)
 
     @classmethod
     def for_task(cls, task: str = "figure8", **settings) -> "TrainConfig":
@@ -175,13 +185,18 @@ def build_network(config: TrainConfig, task: SequenceTask) -> LeakyRNN:
     generator = torch.Generator().manual_seed(config.seed)
     network = LeakyRNN(task.n_input, config.hidden, task.n_output, dt=config.dt,
                        activation=config.activation, tau_init=config.tau_init,
-                       tau_min=config.tau_min, grad_threshold=config.grad_threshold,
+                       tau_min=config.tau_min, grad_threshold=scaled_threshold(config),
                        segment_length=config.segment_length,
                        init_range=config.init_range, generator=generator,
                        dtype=getattr(torch, config.dtype))
     if config.loss == "xent":
         check_cross_entropy_activation(network.activation)
     return network.to(config.device)
+
+
+def scaled_threshold(config: TrainConfig) -> float | None:
+    """The threshold (4.9) applies to z(k): ``grad_threshold`` on ‖z(k)‖ / ``threshold_scale``."""
+    return None if config.grad_threshold is None else config.grad_threshold * config.threshold_scale
 
 
 def build_optimizer(config: TrainConfig, network: LeakyRNN) -> torch.optim.Optimizer:
@@ -350,11 +365,16 @@ class Run:
         return scores
 
     def adjusts_gradient(self) -> bool:
-        return bool(self.config.l1 or self.config.l2 or self.config.clip_norm is not None)
+        config = self.config
+        return bool(config.l1 or config.l2 or config.clip_norm is not None or config.grad_scale != 1)
 
     def adjust_gradient(self, n_steps: int) -> None:
-        """Regularise (3.16), (3.18) and clip the gradient the backward left, before the step."""
+        """Scale the gradient the backward left by ``grad_scale``, regularise (3.16), (3.18) and clip
+        it, before the step."""
         config, network = self.config, self.network
+        if config.grad_scale != 1:
+            for parameter in network.parameters():
+                parameter.grad.mul_(config.grad_scale)
         if config.l1 or config.l2:
             add_weight_penalty_grad_(network.W, config.l1, config.l2, n_steps)
         if config.clip_norm is not None:
@@ -493,45 +513,14 @@ def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: b
     """Train a network on ``task`` as ``config`` says; return the summary written to ``logdir``.
 
     Every epoch is one forward and backward pass over all training patterns as one batch and
-    one optimizer step (docs/figure8.md#epoch); every ``eval_every`` epochs both sets are scored,
-    every ``checkpoint_every`` epochs a checkpoint is written.  ``resume`` continues from the
-    checkpoint in ``logdir``; Ctrl-C raises :class:`TrainingInterrupted`.
-    :func:`fit_population` takes the same steps for K networks at once, and each of them ends
-    bitwise where this loop ends it.
+    one optimizer step (docs/figure8.md#epoch), or with ``update="pattern"`` one step per
+    training pattern; every ``eval_every`` epochs both sets are scored, every
+    ``checkpoint_every`` epochs a checkpoint is written.  ``resume`` continues from the
+    checkpoint in ``logdir``; Ctrl-C raises :class:`TrainingInterrupted`.  A run alone is a
+    population of one: :func:`fit_population`'s epochs (:func:`_train`) train it, so a run
+    ends where the same run in a population ends by construction.
     """
-    task = task.to(config.device, getattr(torch, config.dtype))
-    run = Run(config, task, logdir, resume)
-    network, optimizer, objective = run.network, run.optimizer, OBJECTIVES[config.loss]
-    y0 = network.initial_state(task.train_inputs.shape[1], task.train_initial_outputs)
-    if run.start_epoch == 0:
-        run.record_untrained(run.scores(task))
-    started = time.perf_counter() - run.elapsed
-    bar = _progress_bar(task.name, run.start_epoch, config.epochs, progress)
-    with _interrupted_as_training_interrupted([run], bar):
-        for epoch in bar:
-            if run.stopped:
-                break
-            connectivity = run.training_mask(epoch)  # dropout (3.8), or None
-            outputs, _ = network(task.train_inputs, y0, connectivity=connectivity)
-            loss = objective(outputs, task.train_targets, task.dt).mean()
-            optimizer.zero_grad()
-            loss.backward()
-            error = loss.item()
-            run.epoch = done = epoch + 1
-            run.check_divergence(error, epoch)
-            if run.stopped:  # no step from a diverged error
-                break
-            run.adjust_gradient(task.train_inputs.shape[0])  # penalties (3.16), (3.18), clipping
-            with run.keep_cut_off(connectivity):
-                optimizer.step(lambda: error)  # the closure value: delta-bar-delta reads it; τ is projected (3.9)
-            if done % config.eval_every == 0 or done == config.epochs:
-                run.record(done, error, run.scores(task), task)
-                if not run.stopped:
-                    bar.set_postfix(train=f"{run.train_error:.4f}", test=f"{run.test_error:.4f}")
-            if done % config.checkpoint_every == 0 and not run.stopped:
-                run.writer.flush()
-                run.save_checkpoint(done, time.perf_counter() - started)
-    return run.finish(time.perf_counter() - started, 1)
+    return fit_population([config], task, [logdir], progress=progress, resume=resume)[0]
 
 
 @torch.no_grad()
@@ -597,40 +586,57 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
     return [run.finish(wall_time, len(runs)) for run in runs]
 
 
+def pattern_steps(task: SequenceTask, update: str) -> list[tuple]:
+    """What each step of an epoch trains on, (inputs, targets, initial outputs): the whole training
+    set at once, or with ``update="pattern"`` one pattern after another in their fixed order."""
+    whole = (task.train_inputs, task.train_targets, task.train_initial_outputs)
+    if update == "epoch":
+        return [whole]
+    return [(inputs[:, p:p + 1], targets[:, p:p + 1], None if initial is None else initial[p:p + 1])
+            for inputs, targets, initial in [whole] for p in range(inputs.shape[1])]
+
+
 def _train(runs: list[Run], population: Population, task: SequenceTask, objective, started: float,
            bar) -> None:
-    """The epochs of :func:`fit_population` (``bar`` iterates them)."""
+    """The epochs of :func:`fit_population` (``bar`` iterates them): each is one step per entry of
+    :func:`pattern_steps` — forward, cost, backward, divergence check, gradient adjustments, step."""
     config = runs[0].config
+    steps = pattern_steps(task, config.update)
     for epoch in bar:
         active = [k for k, run in enumerate(runs) if not run.stopped and run.start_epoch <= epoch]
         if not active:
             break
-        connectivities = [runs[k].training_mask(epoch) for k in active]
-        outputs = population.outputs(active, task.train_inputs, task.train_initial_outputs, connectivities)
-        losses = objective(outputs, task.train_targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
-        population.backward(losses.sum())
+        connectivity_of = {k: runs[k].training_mask(epoch) for k in active}  # dropout (3.8), or None
         done = epoch + 1
-        values = losses.tolist()  # one transfer for all runs
-        stepping, errors = [], []
-        with contextlib.ExitStack() as frozen:
-            for position, loss, connectivity in zip(active, values, connectivities):
-                run = runs[position]
-                run.epoch = done
-                run.check_divergence(loss, epoch)
-                if run.stopped:  # no step from a diverged error
-                    continue
-                if run.adjusts_gradient():
-                    population.hand_gradient(position)
-                    run.adjust_gradient(task.train_inputs.shape[0])
-                frozen.enter_context(run.keep_cut_off(connectivity))
-                stepping.append(position)
-                errors.append(loss)
-            population.step(stepping, errors)
+        costs = {k: [] for k in active}  # each step's cost, before its step
+        for inputs, targets, initial in steps:
+            running = [k for k in active if not runs[k].stopped]
+            if not running:
+                break
+            connectivities = [connectivity_of[k] for k in running]
+            outputs = population.outputs(running, inputs, initial, connectivities)
+            losses = objective(outputs, targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
+            population.backward(losses.sum())
+            stepping, errors = [], []
+            with contextlib.ExitStack() as frozen:
+                for position, loss, connectivity in zip(running, losses.tolist(), connectivities):
+                    run = runs[position]
+                    run.epoch = done
+                    costs[position].append(loss)
+                    run.check_divergence(loss, epoch)
+                    if run.stopped:  # no step from a diverged error
+                        continue
+                    if run.adjusts_gradient():
+                        population.hand_gradient(position)
+                        run.adjust_gradient(task.train_inputs.shape[0])  # scale, (3.16), (3.18), clipping
+                    frozen.enter_context(run.keep_cut_off(connectivity))
+                    stepping.append(position)
+                    errors.append(loss)
+                population.step(stepping, errors)  # the closure values: delta-bar-delta reads them; τ floor (3.9)
         if done % config.eval_every == 0 or done == config.epochs:
-            loss_of = dict(zip(active, values))
             scored = [position for position in active if not runs[position].stopped]
             for position, scores in zip(scored, population_scores(population, runs, scored, task) if scored else []):
-                runs[position].record(done, loss_of[position], scores, task)
+                runs[position].record(done, sum(costs[position]) / len(costs[position]), scores, task)
             if len(runs) == 1 and not runs[0].stopped:
                 bar.set_postfix(train=f"{runs[0].train_error:.4f}", test=f"{runs[0].test_error:.4f}")
         if done % config.checkpoint_every == 0:

@@ -53,7 +53,7 @@ def test_the_mean_and_spread_are_over_the_seeds_and_null_reads_as_no_value(runs_
     assert group.mean("final_train_error") == pytest.approx(sum(finals) / 2)
     group.runs[0].summary["final_train_error"] = None  # summary.json writing null for a NaN
     assert group.mean("final_train_error") == pytest.approx(finals[1])
-    assert report._number(json.loads('{"x": NaN}')["x"]) != report._number(1.0)
+    assert report.number(json.loads('{"x": NaN}')["x"]) != report.number(1.0)
 
 
 def test_the_thesis_tables_stand_beside_ours():
@@ -68,3 +68,16 @@ def test_the_thesis_tables_stand_beside_ours():
 def test_a_missing_folder_is_one_line_and_status_2(tmp_path, capsys):
     assert report.main([str(tmp_path / "nowhere")]) == 2
     assert "is not a folder of study runs" in capsys.readouterr().err
+
+
+REGENERATE = ["docs/results", "--include", "docs/results/chapter4-evidence.md"]  # docs/reproduction.md's command
+
+
+def test_the_committed_report_regenerates_from_the_committed_results(tmp_path, monkeypatch):
+    """docs/reproduction.md is what the report makes of docs/results alone (the text; the pictures
+    are drawn by the same command without --no-pictures)."""
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)
+    out = tmp_path / "reproduction.md"
+    assert report.main([*REGENERATE, "--out", str(out), "--no-pictures"]) == 0
+    assert out.read_text() == (root / "docs" / "reproduction.md").read_text()

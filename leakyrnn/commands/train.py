@@ -37,8 +37,8 @@ from leakyrnn.studies import run_study, split_study
 from leakyrnn.tasks import figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
 from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
-from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, TrainConfig, TrainingInterrupted, fit,
-                               fit_population, parse_dropout)
+from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, UPDATES, TrainConfig,
+                               TrainingInterrupted, fit, fit_population, parse_dropout)
 from biped.data import TARGETS
 from biped.task import biped_task
 
@@ -98,7 +98,7 @@ GRID_FLAGS = {
     "loss": choice(LOSSES), "l1": number(float, 0, True), "l2": number(float, 0, True),
     "dropout": dropout, "clip_norm": number(float, none_words=off),
     "activation": choice(ACTIVATION_NAMES), "hidden": positive_int,
-    "tau_min": positive_float, "grad_threshold": number(float, none_words=off),
+    "tau_min": positive_float, "grad_threshold": number(float, none_words=off), "grad_scale": positive_float,
     "seed": number(int, 0, True),
 }
 HELP = {
@@ -111,6 +111,8 @@ HELP = {
     "clip_norm": "Pascanu's parameter-gradient norm clipping; 'none' = off",
     "tau_min": "floor of the time constants (3.9)",
     "grad_threshold": "error-gradient normalisation (4.9) inside the backward; 'none' = off",
+    "grad_scale": "each step takes this times ∂E/∂W and ∂E/∂τ (chapter 4's candidate reading: dt, "
+                  "the thesis's Δt entering (2.19) and e = ∂E/∂y both)",
 }
 
 
@@ -138,6 +140,11 @@ def parse_args(argv=None) -> argparse.Namespace:
             "Tables 4.1-4.5 trained on 5)")
     setting("targets", choice(TARGETS), "biped: what the network learns, the CPG's angles (§4.2) or the "
             "compensated reference whose segment-law PD torques are the CPG's (docs/pd_laws.md#compensated-targets)")
+    setting("update", choice(UPDATES), "epoch: one step per epoch on all training patterns as one batch "
+            "(docs/figure8.md#epoch); pattern: one step per training pattern, in their fixed order (8 a "
+            "epoch; docs/model.md#per-pattern-updates)")
+    setting("threshold_scale", positive_float, "(4.9) acts on ‖z(k)‖ / this: the threshold applied to z(k) is "
+            "--grad-threshold times this (chapter 4's candidate reading: dt, the adjoint without e's dt)")
     setting("tau_init", positive_float)
     setting("init_range", positive_float, "initial W uniform in ±this")
     setting("segment_length", positive_int, "keep the trajectory only every this many steps and recompute it "
