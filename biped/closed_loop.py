@@ -111,7 +111,7 @@ def load_network(path) -> LeakyRNN:
     config, weights = payload["config"], payload.get("best_model", payload["model"])
     hidden = config.get("hidden")
     try:
-        if not isinstance(hidden, int) or weights["W"].shape != (hidden + 6, hidden + 6):
+        if not isinstance(hidden, int) or weights["W"].shape[-1] != hidden + 6:
             raise ValueError("its W does not fit its config's hidden size")
         if config.get("dtype", "float64") not in ("float64", "float32"):
             raise ValueError(f"dtype {config.get('dtype')!r}")

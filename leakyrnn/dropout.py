@@ -156,8 +156,9 @@ class GroupAlternation:
 
     @torch.no_grad()
     def remove_cross_group_weights_(self, weight: torch.Tensor) -> None:
-        """Zero, in place, the entries of W that join the two groups."""
-        weight.mul_(self.combined_mask().to(weight.device))
+        """Zero, in place, the entries of W that join the two groups; ``weight`` (M, N) holds the
+        incoming weights of the last M neurons (a LeakyRNN's W: all but the input neurons)."""
+        weight.mul_(self.combined_mask()[-weight.shape[0]:].to(weight.device))
 
 
 def frozen_entries(connectivity: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -178,14 +179,19 @@ def frozen_entries(connectivity: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
 def keep_frozen(connectivity: torch.Tensor, weight: torch.Tensor, tau: torch.Tensor | None = None):
     """Within the block (an ``optimizer.step()``), let no optimizer move what ``connectivity`` cuts off.
 
-    Saves the W entries and the τ entries (if ``tau``, of shape (N,), is given)
-    that :func:`frozen_entries` lists, and writes them back when the block ends.
+    Saves the W entries and the τ entries (if ``tau`` is given) that :func:`frozen_entries` lists,
+    and writes them back when the block ends.  ``weight`` (M, N) and ``tau`` (M,) are those of the
+    last M neurons (a LeakyRNN's W and τ: all but the input neurons, M = N - n_input).
     """
     frozen_weight, frozen_neurons = frozen_entries(connectivity)
-    if weight.shape != frozen_weight.shape:
-        raise ValueError(f"weight has shape {tuple(weight.shape)}, connectivity {tuple(frozen_weight.shape)}")
+    rows = weight.shape[0] if weight.dim() == 2 else -1
+    if not 0 <= rows <= frozen_weight.shape[0] or weight.shape[1:] != frozen_weight.shape[1:]:
+        raise ValueError(f"weight must have shape (M, {frozen_weight.shape[1]}) with M <= "
+                         f"{frozen_weight.shape[0]} (the last M neurons' rows), got {tuple(weight.shape)}")
+    frozen_weight, frozen_neurons = frozen_weight[frozen_weight.shape[0] - rows:], frozen_neurons[len(frozen_neurons) - rows:]
     if tau is not None and tau.shape != frozen_neurons.shape:
-        raise ValueError(f"tau must have shape {tuple(frozen_neurons.shape)} (one per neuron), got {tuple(tau.shape)}")
+        raise ValueError(f"tau must have shape {tuple(frozen_neurons.shape)} (one per row of weight), "
+                         f"got {tuple(tau.shape)}")
     frozen_weight = frozen_weight.to(weight.device)
     saved_weight = weight.detach()[frozen_weight].clone()
     if tau is not None:

@@ -9,7 +9,8 @@ from torch import nn
 
 from .activations import Activation, get_activation
 from .functional import leaky_integrator
-from .tau_floor import TimeConstants
+from .legacy import upgrade_state_dict_
+from .tau_floor import TimeConstants, project_
 
 
 def _check_positive(name: str, value, allow_none: bool = False) -> None:
@@ -25,23 +26,25 @@ def _check_count(name: str, value, minimum: int) -> None:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
-def effective_weight(weight: torch.Tensor, trainable_neurons: torch.Tensor,
-                     connectivity: torch.Tensor | None = None) -> torch.Tensor:
-    """The W the recursion runs with: ``weight`` with the input neurons' rows cut (they have no incoming
-    weights), times ``connectivity`` (a dropout mask (3.8)) if given.
+def effective_weight(weight: torch.Tensor, connectivity: torch.Tensor | None = None) -> torch.Tensor:
+    """The (N, N) W the recursion (2.12) runs with: zero rows for the input neurons (they have no
+    incoming weights), then ``weight``, the other neurons' incoming weights, times ``connectivity``
+    (a dropout mask (3.8)) if given.
 
-    One network's (N, N) or K networks' (K, N, N) stacked, ``connectivity`` broadcasting against it;
-    ``trainable_neurons`` (N,) is False for the input neurons.
+    ``weight`` is one network's (N - n_input, N) or K networks' (K, N - n_input, N) stacked,
+    ``connectivity`` broadcasting against the (N, N) result.
     """
-    weight = weight * trainable_neurons.unsqueeze(1).to(weight.dtype)
+    n = weight.shape[-1]
+    zero_rows = weight.new_zeros(*weight.shape[:-2], n - weight.shape[-2], n)
+    weight = torch.cat([zero_rows, weight], dim=-2)
     return weight if connectivity is None else weight * connectivity
 
 
-def effective_tau(tau: torch.Tensor, trainable_neurons: torch.Tensor) -> torch.Tensor:
-    """The τ the recursion runs with: ``tau`` ((N,) or K networks' (K, N)), detached for the input
-    neurons, whose τ is never trained (τ ≥ τ_min holds already: it is projected after every update
-    and load, (3.9))."""
-    return torch.where(trainable_neurons, tau, tau.detach())
+def effective_tau(tau: torch.Tensor, input_tau: torch.Tensor) -> torch.Tensor:
+    """The (N,) τ the recursion (2.14) runs with: the input neurons' fixed ``input_tau`` (n_input,),
+    then ``tau``, the trained neurons' (N - n_input,); K networks' ``tau`` (K, N - n_input) stacked
+    with ``input_tau`` (n_input,) or (K, n_input) give (K, N)."""
+    return torch.cat([input_tau.expand(*tau.shape[:-1], -1), tau], dim=-1)
 
 
 class LeakyRNN(nn.Module):
@@ -55,9 +58,13 @@ class LeakyRNN(nn.Module):
         y(k+1) = (1 - dt/\tau)\, y(k) + (dt/\tau)\,(\sigma(x(k)) + I(k)),
 
     where only input neurons receive the external input I.  Input neurons have
-    no incoming weights and a fixed τ: their rows of ``W`` and their entries of
-    ``tau`` are never trained.  Gradients come from the exact discrete adjoint
-    (:class:`leakyrnn.functional.LeakyIntegratorBPTT`).
+    no incoming weights and a fixed τ, so neither is a parameter: ``W`` holds the
+    incoming weights of the other neurons only and ``tau`` their time constants; the
+    input neurons' τ is the buffer ``input_tau`` (docs/model.md#fixed-input-neurons).
+    No optimizer, weight decay or hand update of the parameters can reach them, and
+    every parameter entry has its exact gradient, from the discrete adjoint
+    (:class:`leakyrnn.functional.LeakyIntegratorBPTT`).  :attr:`cell` is the same
+    network as a one-step :class:`~leakyrnn.LeakyRNNCell`.
 
     Args:
         n_input, n_hidden, n_output: neuron counts.
@@ -80,9 +87,12 @@ class LeakyRNN(nn.Module):
             (or ``load_state_dict``), builds the same network as an eager build.
 
     Attributes:
-        W: the (N, N) connection matrix, ``W[i, j]`` the weight from neuron j to i.
-        tau: the (N,) time constants, a :class:`~leakyrnn.tau_floor.TimeConstants` whose
-            ``floor`` is ``tau_min``.
+        W: the (N - n_input, N) incoming weights of the hidden and output neurons,
+            ``W[i, j]`` the weight from neuron j to neuron n_input + i; the recursion runs with
+            :meth:`effective_weight`, the (N, N) matrix whose input rows are zero.
+        tau: the (N - n_input,) time constants of the hidden and output neurons, a
+            :class:`~leakyrnn.tau_floor.TimeConstants` whose ``floor`` is ``tau_min``.
+        input_tau: the (n_input,) fixed time constants of the input neurons (a buffer, tau_init).
     """
 
     def __init__(self, n_input: int, n_hidden: int, n_output: int, *, dt: float,
@@ -118,10 +128,9 @@ class LeakyRNN(nn.Module):
         self.init_range = float(init_range)
         n = self.n_neurons
         factory = {"device": device, "dtype": dtype}
-        self.W = nn.Parameter(torch.empty(n, n, **factory))
-        self.tau = TimeConstants(torch.empty(n, **factory), float(tau_min))
-        self.register_buffer("trainable_neurons", torch.empty(n, dtype=torch.bool, device=device),
-                             persistent=False)
+        self.W = nn.Parameter(torch.empty(n - n_input, n, **factory))
+        self.tau = TimeConstants(torch.empty(n - n_input, **factory), float(tau_min))
+        self.register_buffer("input_tau", torch.empty(n_input, **factory))
         self._restore_derived_state(float(tau_min))
         self.reset_parameters(generator)
 
@@ -147,18 +156,13 @@ class LeakyRNN(nn.Module):
     def _restore_derived_state(self, floor: float) -> None:
         """What the parameters imply and copies may lose: τ a :class:`TimeConstants` with ``floor``
         (``to_empty`` and ``load_state_dict(assign=True)`` put a plain ``nn.Parameter`` in its place;
-        it is made one in place, so an optimizer holding it keeps projecting it), and the mask
-        ``trainable_neurons`` (False for the input neurons), on W's device."""
+        it is made one in place, so an optimizer holding it keeps projecting it)."""
         if not self.W.dtype.is_floating_point:
             raise TypeError(f"LeakyRNN needs a real floating-point dtype, but its parameters are now "
                             f"{self.W.dtype}; use e.g. torch.float32 or torch.float64")
         if type(self.tau) is not TimeConstants:
             self.tau.__class__ = TimeConstants
         self.tau.floor = floor
-        if self.trainable_neurons.device != self.W.device:
-            self.trainable_neurons = torch.empty(self.n_neurons, dtype=torch.bool, device=self.W.device)
-        self.trainable_neurons.fill_(True)
-        self.trainable_neurons[: self.n_input] = False
 
     def _apply(self, fn, recurse=True):
         floor = self.tau_min
@@ -168,30 +172,35 @@ class LeakyRNN(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         floor = self.tau_min
+        upgrade_state_dict_(state_dict, self.n_input, prefix)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
         self._restore_derived_state(floor)
         self.project_tau_()
 
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
-        """W uniform in ±init_range with zero input rows; every τ = tau_init.
+        """W uniform in ±init_range; every τ (``input_tau`` too) = tau_init.
 
-        W is drawn on the CPU in float64, so one generator seed gives one W on every device
+        W is drawn as the rows n_input.. of an (N, N) matrix (the input rows, drawn and dropped,
+        keep one seed's W what it was when they were stored as zeros), on the CPU in float64,
+        so one generator seed gives one W on every device
         and in every dtype (rounded to it: a float32 network starts where the float64 one
         does); on the meta device nothing is drawn.
         """
         if self.W.is_meta:
             return
         with torch.no_grad():
-            weights = torch.rand(self.W.shape, generator=generator, dtype=torch.float64)
+            n = self.n_neurons
+            weights = torch.rand(n, n, generator=generator, dtype=torch.float64)[self.n_input:]
             self.W.copy_((2 * weights - 1) * self.init_range)
-            self.W[: self.n_input] = 0
             self.tau.fill_(self.tau_init)
+            self.input_tau.fill_(self.tau_init)
 
     @torch.no_grad()
     def project_tau_(self) -> None:
         """(3.9): τ ← max(τ, τ_min).  Runs by itself after every optimizer step and load; call it
-        after writing into τ by hand."""
+        after writing into τ by hand.  A new floor (``tau_min = ...``) projects ``input_tau`` too."""
         self.tau.project_()
+        project_(self.input_tau, self.tau.floor)
 
     def initial_state(self, batch_size: int, output: torch.Tensor | None = None) -> torch.Tensor:
         """y(0): zeros, with the output neurons at ``output`` ((B, n_output) or (n_output,)) if given.
@@ -204,21 +213,21 @@ class LeakyRNN(nn.Module):
         return y0
 
     def effective_weight(self, connectivity: torch.Tensor | None = None) -> torch.Tensor:
-        """W with the input rows cut (and ``connectivity`` multiplied in, for dropout): :func:`effective_weight`."""
-        return effective_weight(self.W, self.trainable_neurons, self._checked_connectivity(connectivity))
+        """The (N, N) W with zero input rows (and ``connectivity`` multiplied in, for dropout): :func:`effective_weight`."""
+        return effective_weight(self.W, self._checked_connectivity(connectivity))
 
     def _checked_connectivity(self, connectivity: torch.Tensor | None) -> torch.Tensor | None:
         """A dropout mask (N, N) in W's dtype (None stays None); any other shape is refused."""
         if connectivity is None:
             return None
-        if connectivity.shape != self.W.shape:
-            raise ValueError(f"connectivity must have shape {tuple(self.W.shape)}, "
+        if connectivity.shape != (self.n_neurons, self.n_neurons):
+            raise ValueError(f"connectivity must have shape {(self.n_neurons, self.n_neurons)}, "
                              f"got {tuple(connectivity.shape)}")
         return connectivity.to(self.W.dtype)
 
     def effective_tau(self) -> torch.Tensor:
-        """τ, detached for the input neurons: :func:`effective_tau`."""
-        return effective_tau(self.tau, self.trainable_neurons)
+        """The (N,) τ of every neuron, ``input_tau`` then ``tau``: :func:`effective_tau`."""
+        return effective_tau(self.tau, self.input_tau)
 
     def _time_major_inputs(self, inputs: torch.Tensor) -> tuple[torch.Tensor, bool]:
         if not isinstance(inputs, torch.Tensor):
@@ -270,21 +279,23 @@ class LeakyRNN(nn.Module):
         """y(1..T) of the neurons ``output_start:`` (time-major, (T, B, ·)), y(T), y(0), unbatched."""
         time_major, unbatched = self._time_major_inputs(inputs)
         y0 = self._check_y0(y0, time_major.shape[1], unbatched)
-        after_steps, final = self._integrate(self.W, self.tau, time_major, y0, self._checked_connectivity(connectivity),
-                                            output_start=output_start, return_final=True)
+        after_steps, final = self._integrate(self.W, self.tau, self.input_tau, time_major, y0,
+                                             self._checked_connectivity(connectivity), output_start=output_start,
+                                             return_final=True)
         return after_steps, final, y0, unbatched
 
-    def _integrate(self, weight: torch.Tensor, tau: torch.Tensor, inputs: torch.Tensor, y0: torch.Tensor,
-                  connectivity: torch.Tensor | None = None, *, output_start: int = 0, return_final: bool = False):
+    def _integrate(self, weight: torch.Tensor, tau: torch.Tensor, input_tau: torch.Tensor, inputs: torch.Tensor,
+                   y0: torch.Tensor, connectivity: torch.Tensor | None = None, *, output_start: int = 0,
+                   return_final: bool = False):
         """(2.11)-(2.14) with this network's dt, activation, threshold (4.9) and segments, and the parameters
-        ``weight``, ``tau``: its own, or those of K networks of its shape stacked (a population), as
-        :func:`~leakyrnn.functional.leaky_integrator` takes them (time-major, unchecked: see :meth:`forward`).
+        ``weight``, ``tau`` and fixed ``input_tau``: its own, or those of K networks of its shape stacked
+        (a population); ``inputs``, ``y0`` as :func:`~leakyrnn.functional.leaky_integrator` takes them
+        (time-major, unchecked: see :meth:`forward`).
 
         The recursion runs with :func:`effective_weight` (``connectivity`` a dropout mask that broadcasts
         against ``weight``, in its dtype) and :func:`effective_tau`.
         """
-        trainable = self.trainable_neurons
-        return leaky_integrator(effective_weight(weight, trainable, connectivity), effective_tau(tau, trainable),
+        return leaky_integrator(effective_weight(weight, connectivity), effective_tau(tau, input_tau),
                                 inputs, y0, self.dt, self.activation, self.grad_threshold, output_start=output_start,
                                 return_final=return_final, segment_length=self.segment_length)
 

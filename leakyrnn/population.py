@@ -2,11 +2,12 @@
 
 A comparison grid's runs differ in learning constants, optimizers' settings,
 regularisation, dropout and seeds, not in shape.  :class:`Population` stacks their
-W into one (K, N, N) leaf and their τ into one (K, N) leaf and makes each network's
+W into one (K, N - n_input, N) leaf and their τ into one (K, N - n_input) leaf (the input
+neurons' fixed τ into a (K, n_input) tensor) and makes each network's
 W and τ views of its row, so that
 
 - one call of the kernels runs all K networks (:meth:`outputs`), and one backward
-  fills one (K, N, N) gradient instead of K pairs of small ones;
+  fills one stacked gradient instead of K pairs of small ones;
 - a network's ``.grad`` can be a view of its row of that gradient
   (:meth:`hand_gradient`), for what a run adds to its own gradient (penalties,
   clipping) or an optimizer that steps alone;
@@ -63,6 +64,7 @@ class Population:
         self.weight = torch.stack([network.W.detach() for network in networks]).requires_grad_()
         taus = torch.stack([network.tau.detach() for network in networks])
         self.tau = TimeConstants(taus, taus.new_tensor([network.tau_min for network in networks]).unsqueeze(1))
+        self.input_tau = torch.stack([network.input_tau for network in networks])
         for k, network in enumerate(networks):
             network.W.data = self.weight.data[k]  # network k's parameters are views of row k
             network.tau.data = self.tau.data[k]
@@ -89,11 +91,13 @@ class Population:
         first = self.networks[0]
         connectivity = None
         if any(mask is not None for mask in connectivities):
-            connectivity = torch.stack([torch.ones_like(first.W) if mask is None
+            n = first.n_neurons
+            connectivity = torch.stack([first.W.new_ones(n, n) if mask is None
                                         else self.networks[position]._checked_connectivity(mask)
                                         for position, mask in zip(positions, connectivities)])
         y0 = first.initial_state(inputs.shape[1], initial_outputs).expand(len(positions), -1, -1)
         return first._integrate(self._rows(self.weight, positions), self._rows(self.tau, positions),
+                                self._rows(self.input_tau, positions),
                                 inputs.unsqueeze(1).expand(-1, len(positions), -1, -1), y0, connectivity,
                                 output_start=first.output_slice.start)
 

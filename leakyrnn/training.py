@@ -59,6 +59,7 @@ from .checkpoint import (CheckpointError, FolderLock, load_checkpoint, remove_st
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
+from .legacy import is_legacy, upgrade_optimizer_state_, upgrade_state_dict_
 from .network import LeakyRNN
 from .optim import DeltaBarDelta, Momentum
 from .plots import OutputsFigure
@@ -312,6 +313,11 @@ class Run:
             raise CheckpointError(f"checkpoint {path} was written with another configuration; "
                                   f"resume with the same flags")
         try:
+            if is_legacy(state["model"]):  # written before the input neurons' entries left W and τ
+                network = self.network
+                upgrade_state_dict_(state["model"], network.n_input)
+                upgrade_state_dict_(state["best_model"], network.n_input)
+                upgrade_optimizer_state_(state["optimizer"], network.n_input, network.n_neurons)
             self.network.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
             self.start_epoch, self.elapsed = int(state["epoch"]), float(state["elapsed_s"])
@@ -414,7 +420,7 @@ class Run:
         self.final_errors = mean_errors
         scalars = {"loss/train_step": loss}  # the optimised cost, before the step
         scalars.update({f"error/{name}": error for name, error in self.final_errors.items()})
-        scalars["tau/min"] = self.network.tau[self.network.n_input:].min().item()
+        scalars["tau/min"] = self.network.tau.min().item()
         for split, labels in (("train", task.train_labels), ("test", task.test_labels)):
             for label, error in zip(labels, scores[split][1].tolist()):
                 scalars[f"pattern_error/{split}/{label}"] = error

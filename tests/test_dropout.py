@@ -121,7 +121,7 @@ def test_isolated_neuron_neither_receives_nor_sends():
     # Sends nothing: changing its state and its weights leaves every other neuron as it was.
     with torch.no_grad():
         model.W[:, ISOLATED] += 1.0
-        model.W[ISOLATED, :] -= 1.0
+        model.W[ISOLATED - model.n_input, :] -= 1.0
     y0[:, ISOLATED] += 1.0
     changed = model.states(inputs, y0, connectivity=mask)
     others = [i for i in range(8) if i != ISOLATED]
@@ -157,13 +157,14 @@ def test_isolated_neuron_gets_no_update(make_optimizer, freeze, moves):
     everything = torch.ones(8, 8, dtype=torch.bool)
     _train_epoch(model, optimizer, everything, freeze)  # builds up a velocity / moments
     mask = isolation_mask(8, torch.tensor([ISOLATED]))
-    weight_before, tau_before = model.W.detach().clone(), model.tau.detach().clone()
+    weight_before, tau_before = model.effective_weight().detach(), model.effective_tau().detach()
     _train_epoch(model, optimizer, mask, freeze)
+    weight, tau = model.effective_weight().detach(), model.effective_tau().detach()
     frozen_weight, frozen_neurons = frozen_entries(mask)
-    weight_kept = torch.equal(model.W[frozen_weight], weight_before[frozen_weight])
-    tau_kept = torch.equal(model.tau[frozen_neurons], tau_before[frozen_neurons])
+    weight_kept = torch.equal(weight[frozen_weight], weight_before[frozen_weight])
+    tau_kept = torch.equal(tau[frozen_neurons], tau_before[frozen_neurons])
     assert (weight_kept and tau_kept) is not moves
-    assert not torch.equal(model.W[~frozen_weight], weight_before[~frozen_weight])  # the rest did train
+    assert not torch.equal(weight[~frozen_weight], weight_before[~frozen_weight])  # the rest did train
 
 
 def test_group_alternation_never_connects_the_groups():
@@ -171,20 +172,24 @@ def test_group_alternation_never_connects_the_groups():
     dropout = GroupAlternation(2, 4, 2)
     dropout.remove_cross_group_weights_(model.W)
     cross = ~dropout.combined_mask()
-    assert cross.sum().item() == 8 and torch.all(model.W[cross] == 0)
+    assert cross.sum().item() == 8 and torch.all(model.effective_weight()[cross] == 0)
     optimizer = torch.optim.Adam(model.parameters(), lr=0.01)
     for epoch in range(4):
         mask = dropout.training_mask(epoch)
         resting = dropout.groups[1 - epoch % 2]
-        weight_before, tau_before = model.W.detach().clone(), model.tau.detach().clone()
+        weight_before, tau_before = model.effective_weight().detach(), model.effective_tau().detach()
         _train_epoch(model, optimizer, mask, freeze=True)
-        assert torch.all(model.W[cross] == 0)
-        assert torch.equal(model.W[resting], weight_before[resting])  # rows of the resting group
-        assert torch.equal(model.W[:, resting], weight_before[:, resting])  # and its columns
-        assert torch.equal(model.tau[resting], tau_before[resting])
+        weight, tau = model.effective_weight().detach(), model.effective_tau().detach()
+        assert torch.all(weight[cross] == 0)
+        assert torch.equal(weight[resting], weight_before[resting])  # rows of the resting group
+        assert torch.equal(weight[:, resting], weight_before[:, resting])  # and its columns
+        assert torch.equal(tau[resting], tau_before[resting])
 
 
 def test_keep_frozen_checks_shapes():
     with pytest.raises(ValueError, match="tau"):
         with keep_frozen(torch.ones(3, 3, dtype=torch.bool), torch.zeros(3, 3), torch.zeros(2)):
+            pass
+    with pytest.raises(ValueError, match=r"weight must have shape \(M, 3\) with M <= 3"):
+        with keep_frozen(torch.ones(3, 3, dtype=torch.bool), torch.zeros(4, 3)):
             pass

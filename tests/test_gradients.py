@@ -128,7 +128,7 @@ def test_module_gradient_matches_finite_differences_of_the_error():
         return 0.5 * network.dt * (outputs - targets).square().sum()
 
     error().backward()
-    index = (5, 3)
+    index = (3, 3)  # from neuron 3 to neuron 5 (W leaves out the two input rows)
     with torch.no_grad():
         network.W[index] += 1e-6
         up = error()

@@ -73,14 +73,14 @@ def test_a_copy_keeps_the_tau_floor_under_any_optimizer(copy_of, optimizer_class
     assert isinstance(network.tau, TimeConstants) and network.tau_min == 0.8
     optimizer = optimizer_class(network.parameters(), lr=1.0)
     push_tau_down(network, optimizer)
-    assert torch.equal(network.tau.detach()[2:], torch.full((5,), 0.8, dtype=DOUBLE))
+    assert torch.equal(network.tau.detach(), torch.full((5,), 0.8, dtype=DOUBLE))
 
 
 def test_the_issue_example_leaves_tau_at_its_floor():
     network = copy.deepcopy(LeakyRNN(2, 4, 1, dt=0.5, tau_min=0.8))
     optimizer = torch.optim.SGD(network.parameters(), lr=1.0)
     push_tau_down(network, optimizer)
-    assert torch.equal(network.tau.detach()[2:], torch.full((5,), 0.8))
+    assert torch.equal(network.tau.detach(), torch.full((5,), 0.8))
 
 
 def test_an_optimizer_made_before_a_copy_keeps_projecting_both():
@@ -121,12 +121,13 @@ def test_load_state_dict_projects_tau_to_the_floor():
     low = make(tau_min=0.1, tau_init=0.2)
     network = make()
     network.load_state_dict(low.state_dict())
-    assert torch.equal(network.tau.detach(), torch.full((7,), 0.8, dtype=DOUBLE))
+    assert torch.equal(network.tau.detach(), torch.full((5,), 0.8, dtype=DOUBLE))
+    assert torch.equal(network.input_tau, torch.full((2,), 0.8, dtype=DOUBLE))
 
 
-def test_state_dict_keys_and_weights_only_load_are_unchanged():
+def test_state_dict_keys_and_weights_only_load():
     network = make()
-    assert list(network.state_dict()) == ["W", "tau"]
+    assert list(network.state_dict()) == ["W", "tau", "input_tau"]
     buffer = io.BytesIO()
     torch.save(network.state_dict(), buffer)
     buffer.seek(0)
@@ -138,7 +139,7 @@ def test_meta_to_empty_reset_parameters_equals_an_eager_build():
     eager = LeakyRNN(3, 8, 2, dt=0.5, generator=torch.Generator().manual_seed(3))
     lazy = LeakyRNN(3, 8, 2, dt=0.5, device="meta").to_empty(device="cpu")
     lazy.reset_parameters(torch.Generator().manual_seed(3))
-    assert torch.equal(lazy.trainable_neurons, eager.trainable_neurons)
+    assert torch.equal(lazy.input_tau, eager.input_tau)
     assert torch.equal(lazy.W, eager.W) and torch.equal(lazy.tau, eager.tau)
     inputs = torch.randn(6, 2, 3)
     assert torch.equal(lazy(inputs)[0], eager(inputs)[0])
@@ -148,7 +149,7 @@ def test_meta_then_load_state_dict_with_assign_equals_the_saved_network():
     saved = make()
     lazy = make(device="meta")
     lazy.load_state_dict(saved.state_dict(), assign=True)
-    assert lazy.trainable_neurons.device.type == "cpu"
+    assert lazy.input_tau.device.type == "cpu"
     inputs = torch.randn(5, 3, 2, dtype=DOUBLE)
     assert torch.equal(lazy(inputs)[0], saved(inputs)[0])
 
@@ -193,7 +194,7 @@ def test_a_network_pickled_into_another_process_keeps_its_floor_and_outputs():
                           capture_output=True, check=True)
     outputs, tau = pickle.loads(done.stdout)
     assert torch.equal(outputs, network(inputs)[0])
-    assert torch.equal(tau[2:], torch.full((5,), 0.8, dtype=DOUBLE))
+    assert torch.equal(tau, torch.full((5,), 0.8, dtype=DOUBLE))
 
 
 @pytest.mark.parametrize("dtype", [torch.complex64, torch.complex128, torch.int64])

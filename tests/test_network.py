@@ -53,38 +53,28 @@ def test_one_step_by_hand():
     network = make()
     y0 = torch.randn(1, 10, dtype=DOUBLE)
     inputs = torch.randn(1, 1, 3, dtype=DOUBLE)
-    a = network.dt / network.tau.detach()
-    drive = torch.sigmoid(network.W.detach() @ y0[0])
+    a = network.dt / network.effective_tau().detach()
+    drive = torch.sigmoid(network.effective_weight().detach() @ y0[0])
     drive[:3] += inputs[0, 0]
     expected = (1 - a) * y0[0] + a * drive
     torch.testing.assert_close(network.states(inputs, y0)[1, 0], expected, rtol=1e-15, atol=1e-15)
 
 
-def test_input_neurons_settle_at_input_plus_half_and_stay_frozen():
+def test_input_neurons_settle_at_input_plus_half_and_are_no_parameters():
     network = make(dt=0.5)
     inputs = torch.full((200, 2, 3), 0.25, dtype=DOUBLE)
     trajectory = network.states(inputs)
     torch.testing.assert_close(trajectory[-1, :, :3], torch.full((2, 3), 0.75, dtype=DOUBLE))
-    with torch.no_grad():
-        network.W[:3] = 1.0  # whatever sits in the input rows never acts
-    assert torch.equal(network.states(inputs), trajectory)
-    optimizer = torch.optim.SGD(network.parameters(), lr=10.0)
-    tau_before, w_before = network.tau.detach().clone(), network.W.detach().clone()
-    outputs, _ = network(inputs[:20])
-    outputs.square().sum().backward()
-    assert torch.count_nonzero(network.W.grad[:3]) == 0
-    assert torch.count_nonzero(network.tau.grad[:3]) == 0
-    assert torch.count_nonzero(network.W.grad[3:]) > 0
-    optimizer.step()
-    assert torch.equal(network.W.detach()[:3], w_before[:3])
-    assert torch.equal(network.tau.detach()[:3], tau_before[:3])
+    assert {name: tuple(p.shape) for name, p in network.named_parameters()} == {"W": (7, 10), "tau": (7,)}
+    assert torch.equal(network.input_tau, torch.ones(3, dtype=DOUBLE))
+    assert torch.count_nonzero(network.effective_weight()[:3]) == 0
+    assert torch.equal(network.effective_tau()[:3], network.input_tau)
 
 
 def test_initial_weights_are_seeded_uniform_with_zero_input_rows():
     a, b = make(), make()
     assert torch.equal(a.W, b.W)
-    assert torch.count_nonzero(a.W[:3]) == 0
-    assert a.W.abs().max() <= 0.1 and a.W[3:].abs().min() > 0
+    assert a.W.abs().max() <= 0.1 and a.W.abs().min() > 0
     c = make(generator=torch.Generator().manual_seed(1))
     assert not torch.equal(a.W, c.W)
 

@@ -59,7 +59,7 @@ def test_population_outputs_equal_each_networks_own():
                          generator=torch.Generator().manual_seed(k)) for k in range(3)]
     with torch.no_grad():
         for k, network in enumerate(networks):
-            network.tau[3:] = torch.linspace(0.2, 3.0, 32, dtype=torch.float64)  # some below the floors
+            network.tau[:] = torch.linspace(0.2, 3.0, 32, dtype=torch.float64)  # some below the floors
     alone = [network(task.train_inputs)[0] for network in networks]
     population = Population(networks, [torch.optim.SGD(n.parameters(), lr=0.1) for n in networks])
     together = population.outputs([0, 1, 2], task.train_inputs, None, [None] * 3)

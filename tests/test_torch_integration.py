@@ -134,7 +134,7 @@ def test_meta_tensors_propagate_shapes():
     outputs, final = network(torch.empty(9, 5, 2, dtype=DOUBLE, device="meta"))
     assert outputs.shape == (9, 5, 2) and final.shape == (5, 8) and outputs.device.type == "meta"
     (outputs.sum() + final.sum()).backward()
-    assert network.W.grad.shape == (8, 8) and network.tau.grad.device.type == "meta"
+    assert network.W.grad.shape == (6, 8) and network.tau.grad.device.type == "meta"
 
 
 @pytest.mark.parametrize("count", [None, 3], ids=["one network", "K=3"])
