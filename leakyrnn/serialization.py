@@ -18,9 +18,10 @@ from __future__ import annotations
 from functools import partial
 
 from . import activations
+from .cell import LeakyRNNCell
 from .network import LeakyRNN
 from .tau_floor import _rebuild_time_constants
 
-SAFE_GLOBALS = [LeakyRNN, activations.Activation, partial, _rebuild_time_constants,
+SAFE_GLOBALS = [LeakyRNN, LeakyRNNCell, activations.Activation, partial, _rebuild_time_constants,
                 activations._sigmoid, activations._sigmoid_derivative, activations._linear,
                 activations._linear_derivative, activations._relu, activations._relu_derivative]
