@@ -27,6 +27,7 @@ does it for a ``LeakyRNN`` and a list of u0. Both return a :class:`ClosedLoopRes
 ``simulate_walkers``: "numba" (``_fast.run_tracking``, default on CPU) and "torch" (``body.step`` with
 the PD law as controller, the reference).
 """
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence, Union
@@ -148,13 +149,20 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
                     kp: float = KP, kd: float = KD, dt: float = 1e-4, integrator: str = "rk4",
                     record_hz: float = 100.0, body: bd.BodyParams = bd.BodyParams(), backend: str = "auto",
                     fall_height: float = 0.6, pushes: Sequence = (),
-                    progress: Optional[Callable[[int, int], None]] = None) -> ClosedLoopResult:
+                    progress: Optional[Callable[[int, int], None]] = None,
+                    observe: Optional[Callable[[int, bd.BodyState], None]] = None) -> ClosedLoopResult:
     """Walk B bipeds from the standing start for ``seconds``, each following its column of
     ``reference`` (T_ref, B, 4), sample k at k / reference_hz, through the PD law ``pd_law``.
 
     reference_hz must divide the body's step rate 1/dt and the reference must reach ``seconds``.
     ``u0`` only labels the walkers. Fallen walkers (hip below ``fall_height``, or a non-finite state)
     are frozen and flagged as in ``simulate_walkers``; ``pushes`` and ``progress(done, total)`` as there.
+
+    ``observe(n, state)``, if given, sees the walkers' ``body.BodyState`` at every sample's step
+    n = k · 1/(dt · reference_hz) < n_steps, before that step (and its push); it may write the samples
+    from k + 2 on into ``reference`` (float64, its (B, T_ref, 4) transpose contiguous, on the CPU for
+    the numba backend: the walk reads these very samples). The walk between samples k and k + 1
+    reads samples k and k + 1, and its last RK4 stage the slope towards k + 2 (biped.feedback).
     """
     dt = check_dt(dt)
     check_integrator(integrator)
@@ -186,7 +194,8 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
         controller_args = (reference.permute(1, 0, 2).contiguous().numpy(), steps_per_sample,
                            (float(kp), float(kd)), G.numpy().copy(), constants, inverse_mass)
         outputs = sim.run_numba(_fast.run_tracking, start, controller_args, dt, integrator, n_steps, record_every,
-                                fall_height, pushes, progress)
+                                fall_height, pushes, progress, _at_samples(observe, steps_per_sample, n_steps),
+                                steps_per_sample)
     else:
         G = G.to(reference.device)
 
@@ -197,7 +206,8 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
                 return pd_torques(q, qd, theta_ref, theta_rate_ref, G, contact, kp, kd)
             return bd.step(body, state, controller, dt, n * dt, integrator)
 
-        outputs = sim.run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes)
+        outputs = sim.run_torch(start, advance, body, n_steps, record_every, fall_height, progress, pushes,
+                                _at_samples(observe, 1, n_steps, steps_per_sample))
     angles = outputs[1][1]
     recorded_reference = torch.stack([interpolate_reference(reference, steps_per_sample, dt,
                                                             2 * row * record_every)[0].cpu()
@@ -205,6 +215,21 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
     tracking_error = (angles - recorded_reference).pow(2).mean(dim=(0, 2)).sqrt()
     return sim.walk_result(ClosedLoopResult, u0, start, outputs, n_steps, record_every, dt, record_hz, integrator,
                            reference=recorded_reference, tracking_error=tracking_error, pd_law=pd_law)
+
+
+def _at_samples(observe, steps_per_call: int, n_steps: int, steps_per_sample: int = 1):
+    """``observe(n, body_state)`` as a ``run_numba`` / ``run_torch`` observer, which sees the state before
+    the first step and after every ``steps_per_call`` steps: called at the steps n < n_steps that are
+    multiples of ``steps_per_sample`` (None stays None)."""
+    if observe is None:
+        return None
+    calls = itertools.count()
+
+    def observer(state):
+        n = next(calls) * steps_per_call
+        if n < n_steps and n % steps_per_sample == 0:
+            observe(n, sim.body_of(state))
+    return observer
 
 
 def drive_with_network(network, u0: Union[Sequence[float], torch.Tensor], seconds: float = 10.0,

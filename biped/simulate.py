@@ -165,10 +165,11 @@ def walk_result(result_type, u0, start, outputs, n_steps, record_every, dt, reco
 
 
 def run_numba(kernel, start, controller_args: tuple, dt, integrator, n_steps, record_every, fall_height, pushes,
-              progress, observe=None):
+              progress, observe=None, observe_every: int = 1):
     """Drive a ``_fast`` loop (``run_walkers`` or ``run_tracking``) chunk by chunk from ``start``, a
     ``cpg.WalkerState`` or a ``body.BodyState``; returns what ``run_torch`` returns. With ``observe``
-    the chunks are single steps and ``observe(state)`` sees the state before the first and after each.
+    the chunks are ``observe_every`` steps and ``observe(state)`` sees the state before the first and
+    after each.
 
     The walkers travel as flat float64 rows of their state's tensors side by side ([q, q̇] or
     [q, q̇, u, v]); ``kernel(states, anchors, *controller_args, dt, use_rk4, first_step, n_steps,
@@ -194,7 +195,7 @@ def run_numba(kernel, start, controller_args: tuple, dt, integrator, n_steps, re
 
     if observe is not None:
         observe(state_of())
-    run_in_chunks(n_steps, progress, run_chunk, 1 if observe is not None else CHUNK_STEPS)
+    run_in_chunks(n_steps, progress, run_chunk, observe_every if observe is not None else CHUNK_STEPS)
     return numba_outputs(state_of(), books)
 
 
