@@ -297,7 +297,7 @@ def batch_section(args):
     nets = [LeakyRNN(n_input, n_hidden, n_output, dt=dt, dtype=torch.float64,
                      generator=torch.Generator().manual_seed(1 + j)) for j in range(count)]
     weight = torch.stack([net.effective_weight().detach() for net in nets]).requires_grad_()
-    tau = torch.stack([net.tau.detach() for net in nets]).requires_grad_()
+    tau = torch.stack([net.effective_tau().detach() for net in nets]).requires_grad_()
     inputs_k = inputs.unsqueeze(1).expand(steps, count, batch, n_input)
     targets_k = targets.unsqueeze(1).expand(steps, count, batch, n_output)
     y0_k = torch.zeros(count, batch, n, dtype=torch.float64)

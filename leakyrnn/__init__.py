@@ -6,4 +6,5 @@ from .functional import LeakyIntegratorBPTT, leaky_integrator
 from .network import LeakyRNN
 from .serialization import SAFE_GLOBALS
 
-__all__ = ["Activation", "LeakyIntegratorBPTT", "LeakyRNN", "LeakyRNNCell", "SAFE_GLOBALS", "get_activation", "leaky_integrator"]
+__all__ = ["Activation", "LeakyIntegratorBPTT", "LeakyRNN", "LeakyRNNCell", "SAFE_GLOBALS", "get_activation",
+           "leaky_integrator"]

@@ -74,7 +74,7 @@ class LeakyRNNCell(nn.Module):
             raise ValueError(f"{name} must have shape (B, {size}) or unbatched ({size},), got {tuple(tensor.shape)}")
         return tensor
 
-    def forward(self, input: torch.Tensor, y: torch.Tensor | None = None) -> torch.Tensor:  # noqa: A002 (nn.RNNCell's name)
+    def forward(self, input: torch.Tensor, y: torch.Tensor | None = None) -> torch.Tensor:  # noqa: A002 (as nn.RNNCell)
         network = self.network
         input = self._checked("input", input, network.n_input)  # noqa: A001
         if y is None:

@@ -188,7 +188,8 @@ def keep_frozen(connectivity: torch.Tensor, weight: torch.Tensor, tau: torch.Ten
     if not 0 <= rows <= frozen_weight.shape[0] or weight.shape[1:] != frozen_weight.shape[1:]:
         raise ValueError(f"weight must have shape (M, {frozen_weight.shape[1]}) with M <= "
                          f"{frozen_weight.shape[0]} (the last M neurons' rows), got {tuple(weight.shape)}")
-    frozen_weight, frozen_neurons = frozen_weight[frozen_weight.shape[0] - rows:], frozen_neurons[len(frozen_neurons) - rows:]
+    first = frozen_weight.shape[0] - rows  # the first neuron with a row in ``weight``
+    frozen_weight, frozen_neurons = frozen_weight[first:], frozen_neurons[first:]
     if tau is not None and tau.shape != frozen_neurons.shape:
         raise ValueError(f"tau must have shape {tuple(frozen_neurons.shape)} (one per row of weight), "
                          f"got {tuple(tau.shape)}")

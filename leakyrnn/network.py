@@ -219,7 +219,7 @@ class LeakyRNN(nn.Module):
         return y0
 
     def effective_weight(self, connectivity: torch.Tensor | None = None) -> torch.Tensor:
-        """The (N, N) W with zero input rows (and ``connectivity`` multiplied in, for dropout): :func:`effective_weight`."""
+        """The (N, N) W, zero input rows then ``W`` (times ``connectivity``, for dropout): :func:`effective_weight`."""
         return effective_weight(self.W, self._checked_connectivity(connectivity))
 
     def _checked_connectivity(self, connectivity: torch.Tensor | None) -> torch.Tensor | None:
