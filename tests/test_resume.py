@@ -288,3 +288,38 @@ def test_a_malicious_checkpoint_runs_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "is corrupt or not a leakyrnn checkpoint (UnpicklingError)" in err and len(err.strip().splitlines()) == 1
     assert not marker.exists()
+
+
+def _in_the_earlier_layout(path: Path) -> None:
+    """Rewrite a checkpoint as it was written when W (N, N) and τ (N,) held the input neurons' entries."""
+    payload = torch.load(path, weights_only=True)
+    n_input = payload["model"]["input_tau"].numel()
+    for name in ("model", "best_model"):
+        state = payload[name]
+        weight = state["W"]
+        state["W"] = torch.cat([weight.new_zeros(n_input, weight.shape[1]), weight])
+        state["tau"] = torch.cat([state.pop("input_tau"), state["tau"]])
+    for parameter_state in payload["optimizer"]["state"].values():
+        for key, value in parameter_state.items():
+            if torch.is_tensor(value) and value.dim() >= 1:
+                parameter_state[key] = torch.cat([value.new_full((n_input, *value.shape[1:]), 7.0), value])
+    torch.save(payload, path)
+
+
+def test_a_checkpoint_of_the_earlier_layout_resumes_to_the_same_run(tmp_path, monkeypatch, capsys):
+    flags = [*QUICK, "--optimizer", "dbd", "--dbd-lambda", "0.0005"]
+    today, earlier = tmp_path / "today", tmp_path / "earlier"
+    interrupt_at(monkeypatch, 21)
+    assert main([*flags, "--logdir", str(today)], capsys)[0] != 0
+    assert checkpoint_epoch(today / "checkpoint.pt") == 20
+    shutil.copytree(today, earlier)
+    _in_the_earlier_layout(earlier / "checkpoint.pt")
+    for logdir in (today, earlier):
+        assert main([*flags, "--logdir", str(logdir), "--resume"], capsys)[0] == 0
+    expected = torch.load(today / "checkpoint.pt", weights_only=True)
+    got = torch.load(earlier / "checkpoint.pt", weights_only=True)
+    assert got["epoch"] == expected["epoch"] == 40
+    for name in ("model", "best_model"):
+        assert list(got[name]) == ["W", "tau", "input_tau"]
+        for key in expected[name]:
+            assert torch.equal(got[name][key], expected[name][key]), (name, key)
