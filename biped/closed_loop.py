@@ -18,7 +18,8 @@ Tr1..Tr6 (body.py's convention: thigh moment Tr_hip + Tr_knee, shank moment −T
   kept to show it.
 
 The trained network (docs/biped.md#network) has no feedback from the body (its inputs (u0, 0.5) are constant), so
-``network_reference`` computes its whole trajectory up front in one batched forward at its own 100 Hz.
+``network_reference`` computes its whole trajectory up front in one batched forward at its own 100 Hz
+(``biped.feedback`` drives the walkers from a controller that senses the body instead).
 For the network θ̇_ref needs no separate formula: an Euler step is y(k+1) = y(k) + dt (−y + σ(x) + I)/τ,
 so the slope between samples k and k+1 *is* the network's own derivative (−y + σ(x) + I)/τ at sample k.
 
