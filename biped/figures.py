@@ -103,3 +103,24 @@ def animate(hip, angles, record_hz: float, labels, path, fps: float = 20.0) -> N
     movie = animation.FuncAnimation(figure, draw, frames=range(0, hip.shape[0], stride))
     movie.save(path, writer=animation.PillowWriter(fps=fps))
     plt.close(figure)
+
+
+def plot_speeds(u0, cpg_speeds, walkers: dict, path) -> None:
+    """Speed over the second half against u0: the CPG's and each walker's of ``walkers`` {label: (speeds,
+    fells)}, a fall marked by a cross."""
+    order = np.argsort(np.asarray(u0, dtype=float))
+    u0 = np.asarray(u0, dtype=float)[order]
+    figure, ax = plt.subplots(figsize=(7, 4.2))
+    ax.plot(u0, np.asarray(cpg_speeds)[order], "o-", color="0.5", linewidth=2, label="CPG")
+    for k, (label, (speeds, fells)) in enumerate(walkers.items()):
+        speeds, fells = np.asarray(speeds)[order], np.asarray(fells, dtype=bool)[order]
+        ax.plot(u0, speeds, ".-", color=f"C{k}", label=label)
+        ax.plot(u0[fells], speeds[fells], "x", color=f"C{k}", markersize=10)
+    ax.set_xlabel("u0")
+    ax.set_ylabel("speed over the second half (m/s)")
+    ax.set_title("speed against u0 (x: fell)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)

@@ -2,11 +2,14 @@
 
     python -m biped.robustness                       # the bundled network, u0 = 4.5 and 5.5, 8 s
     python -m biped.robustness --u0 4.5,5.5 --pd-law segment,contact --out docs
+    python -m biped.robustness --checkpoint biped/networks/walker.pt runs/finetune/RUN/checkpoint.pt   # side by side
 
 Every scenario walks all u0 in one batch, once per controller, from the standing start: kicks
 (``body.push``, a whole-body horizontal velocity change at t = 3 s), slopes (``BodyParams.slope``),
 payloads on the hip (a larger M) and ground stiffnesses (kg). Prints a markdown table (survived or
-fell, distance) and writes robustness.json and robustness.png into --out.
+fell, distance) and how many cases each controller fell in, and writes robustness.json and
+robustness.png into --out. Several --checkpoint files are benched side by side, each network a
+controller of its own, labelled by its file name (``leakyrnn.cli.path_labels``).
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from leakyrnn.checkpoint import CheckpointError, atomic_writer  # noqa: E402
-from leakyrnn.cli import OneLineParser, choice, listing, number  # noqa: E402
+from leakyrnn.cli import OneLineParser, choice, listing, number, path_labels, refuse_repeats  # noqa: E402
 
 from . import closed_loop  # noqa: E402
 from .body import BodyParams  # noqa: E402
@@ -39,15 +42,17 @@ SCENARIOS = ([("nominal", [], {})]
              + [(f"ground kg {kg:g} N/m", [], {"kg": kg}) for kg in (3000.0, 30000.0)])
 
 
-def run_scenarios(network, u0, pd_laws, seconds: float, scenarios=SCENARIOS) -> list:
-    """[{scenario, controller, u0, fell, distance, speed}] for every scenario, controller and u0."""
+def run_scenarios(networks: dict, u0, pd_laws, seconds: float, scenarios=SCENARIOS) -> list:
+    """[{scenario, controller, u0, fell, distance, speed}] for every scenario, controller and u0; the
+    controllers are the CPG and every network of ``networks`` {label: LeakyRNN} under every PD law."""
     rows = []
     for label, pushes, changes in scenarios:
         body = dataclasses.replace(BodyParams(), **changes)
         walks = {"CPG": simulate_walkers(u0, seconds, body=body, pushes=pushes)}
-        for law in pd_laws:
-            walks[f"network, {law}"] = closed_loop.drive_with_network(network, u0, seconds, pd_law=law, body=body,
-                                                                      pushes=pushes)
+        for name, network in networks.items():
+            for law in pd_laws:
+                walks[f"{name}, {law}"] = closed_loop.drive_with_network(network, u0, seconds, pd_law=law, body=body,
+                                                                         pushes=pushes)
         for controller, walk in walks.items():
             for b, u in enumerate(u0):
                 rows.append({"scenario": label, "controller": controller, "u0": u, "fell": bool(walk.fell[b]),
@@ -67,6 +72,15 @@ def markdown_table(rows: list) -> str:
         lines.append(f"| {scenario} | " + " | ".join(
             f"fell ({e['distance']:.1f} m)" if e["fell"] else f"{e['distance']:.1f} m" for e in entries) + " |")
     return "\n".join(lines)
+
+
+def fall_counts(rows: list) -> str:
+    """'falls: CPG 9 of 28, network, segment 0 of 28': per controller, the (scenario, u0) cases it fell in."""
+    counts = {}
+    for row in rows:
+        fell, cases = counts.get(row["controller"], (0, 0))
+        counts[row["controller"]] = (fell + row["fell"], cases + 1)
+    return "falls: " + "; ".join(f"{controller} {fell} of {cases}" for controller, (fell, cases) in counts.items())
 
 
 def plot(rows: list, path: Path) -> None:
@@ -101,25 +115,31 @@ def plot(rows: list, path: Path) -> None:
 def main(argv=None) -> int:
     parser = OneLineParser(prog="python -m biped.robustness", description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK)
+    parser.add_argument("--checkpoint", type=Path, nargs="+", default=[BUNDLED_NETWORK], metavar="PATH",
+                        help="biped training checkpoints (default: the bundled walker); several are benched "
+                             "side by side")
     parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[4.5, 5.5], metavar="LIST")
     parser.add_argument("--pd-law", type=listing(choice(closed_loop.PD_LAWS)), default=["segment"], metavar="LIST")
     parser.add_argument("--seconds", type=number(float, low=PUSH_TIME), default=8.0,
                         help=f"how long each walk lasts (> {PUSH_TIME:g} s, the kicks' time; default 8)")
     parser.add_argument("--out", type=Path, default=Path("."))
     args = parser.parse_args(argv)
+    refuse_repeats(parser, "--checkpoint", args.checkpoint)
+    labels = ["network"] if len(args.checkpoint) == 1 else path_labels(args.checkpoint)
     try:
-        network = closed_loop.load_network(args.checkpoint)
+        networks = {label: closed_loop.load_network(path) for label, path in zip(labels, args.checkpoint)}
         args.out.mkdir(parents=True, exist_ok=True)
     except (CheckpointError, OSError) as error:
         print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
         return 2
-    rows = run_scenarios(network, args.u0, args.pd_law, args.seconds)
+    rows = run_scenarios(networks, args.u0, args.pd_law, args.seconds)
+    checkpoints = ({"checkpoint": str(args.checkpoint[0])} if len(args.checkpoint) == 1
+                   else {"checkpoints": dict(zip(labels, map(str, args.checkpoint)))})
     with atomic_writer(args.out / "robustness.json") as file:
-        file.write(json.dumps({"checkpoint": str(args.checkpoint), "seconds": args.seconds, "rows": rows},
-                              indent=1).encode())
+        file.write(json.dumps({**checkpoints, "seconds": args.seconds, "rows": rows}, indent=1).encode())
     plot(rows, args.out / "robustness.png")
     print(markdown_table(rows))
+    print(fall_counts(rows))
     return 0
 
 

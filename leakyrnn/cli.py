@@ -55,6 +55,23 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def refuse_repeats(parser: argparse.ArgumentParser, flag: str, values: list) -> None:
+    """``parser.error`` (one line, status 2) if ``values`` of ``flag`` hold one value twice."""
+    repeated = [value for k, value in enumerate(values) if value in values[:k]]
+    if repeated:
+        parser.error(f"argument {flag}: {repeated[0]} is given twice; give each once")
+
+
+def path_labels(paths: list[Path]) -> list[str]:
+    """A short distinct label per file: its name without the suffix, with its folder where two names
+    agree, or the whole path where even those agree."""
+    for label in (lambda p: p.stem, lambda p: f"{p.parent.name}/{p.stem}"):
+        labels = [label(path) for path in paths]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [str(path) for path in paths]
+
+
 def fresh_directory(path: Path) -> Path:
     """``path``, or ``path-2``, ``path-3`` … if it already holds a run (never overwrite one)."""
     candidate, n = path, 1

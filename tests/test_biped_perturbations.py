@@ -168,10 +168,31 @@ def test_robustness_bench_tabulates_and_plots(tmp_path):
     from leakyrnn.network import LeakyRNN
     network = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64)
     scenarios = [("kick", [(0.01, 1.0)], {}), ("slope", [], {"slope": math.radians(3)})]
-    rows = robustness.run_scenarios(network, [5.0], ["segment"], 0.05, scenarios)
+    rows = robustness.run_scenarios({"network": network}, [5.0], ["segment"], 0.05, scenarios)
     assert [(row["scenario"], row["controller"]) for row in rows] == [
         ("kick", "CPG"), ("kick", "network, segment"), ("slope", "CPG"), ("slope", "network, segment")]
     table = robustness.markdown_table(rows).splitlines()
     assert len(table) == 4 and table[2].startswith("| kick |") and table[0].count("|") == 4
+    assert robustness.fall_counts(rows) == "falls: CPG 0 of 2; network, segment 0 of 2"
     robustness.plot(rows, tmp_path / "robustness.png")
     assert (tmp_path / "robustness.png").stat().st_size > 0
+
+
+def test_robustness_bench_sets_networks_side_by_side(tmp_path, capsys):
+    from biped import robustness
+    from leakyrnn.network import LeakyRNN
+    old = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64)
+    new = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64,
+                   generator=torch.Generator().manual_seed(1))
+    scenarios = [("nominal", [], {}), ("no ground", [], {"kg": 1.0, "bg": 1.0})]  # everyone sinks and falls
+    rows = robustness.run_scenarios({"old": old, "new": new}, [4.5, 5.5], ["segment", "contact"], 0.5, scenarios)
+    controllers = ["CPG", "old, segment", "old, contact", "new, segment", "new, contact"]
+    assert list(dict.fromkeys(row["controller"] for row in rows)) == controllers
+    alone = robustness.run_scenarios({"network": new}, [4.5, 5.5], ["contact"], 0.5, scenarios)
+    assert ([row["distance"] for row in rows if row["controller"] == "new, contact"]
+            == [row["distance"] for row in alone if row["controller"] == "network, contact"])
+    assert robustness.fall_counts(rows) == "falls: " + "; ".join(f"{c} 2 of 4" for c in controllers)
+    assert robustness.markdown_table(rows).splitlines()[0].count("|") == 1 + 2 * len(controllers) + 1
+    with pytest.raises(SystemExit) as exit:
+        robustness.main(["--checkpoint", "a.pt", "a.pt", "--out", str(tmp_path)])
+    assert exit.value.code == 2 and "a.pt is given twice" in capsys.readouterr().err

@@ -59,6 +59,56 @@ def test_rnn_walk_of_several_u0_with_gif_and_no_overwrite(tmp_path, biped_checkp
     assert (tmp_path / "walk-2" / "summary.json").exists()
 
 
+def test_two_checkpoints_walk_side_by_side_as_each_walks_alone(tmp_path, biped_checkpoint, capsys):
+    other = tmp_path / "other" / biped_checkpoint.name  # the same file name: labelled by its folder
+    other.parent.mkdir()
+    payload = torch.load(biped_checkpoint, weights_only=True)
+    network = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64,
+                       generator=torch.Generator().manual_seed(1))
+    torch.save({**payload, "model": network.state_dict(), "best_model": network.state_dict()}, other)
+    common = ["--u0", "4,5.5,5", "--seconds", "0.3", "--no-progress"]
+    assert walk.main(["--checkpoint", str(biped_checkpoint), str(other), "--out", str(tmp_path / "both")] + common) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((tmp_path / "both" / "summary.json").read_text())
+    labels = [f"{biped_checkpoint.parent.name}/checkpoint", "other/checkpoint"]
+    assert [entry["label"] for entry in summary["networks"]] == labels
+    assert summary["checkpoints"] == [str(biped_checkpoint), str(other)] and "checkpoint" not in summary
+    for k, (path, entry) in enumerate(zip((biped_checkpoint, other), summary["networks"])):
+        assert entry["checkpoint"] == str(path)
+        assert walk.main(["--checkpoint", str(path), "--out", str(tmp_path / f"alone{k}")] + common) == 0
+        alone = json.loads((tmp_path / f"alone{k}" / "summary.json").read_text())
+        assert entry["walkers"] == alone["walkers"]
+    speeds = [[walker["speed"] for walker in entry["walkers"]] for entry in summary["networks"]]
+    assert speeds[0] != speeds[1]
+    table = (tmp_path / "both" / "speeds.md").read_text()
+    assert table.strip() in printed and len(table.strip().splitlines()) == 2 + 3 + 1
+    assert table.splitlines()[3].startswith(f"| 5.5 | {summary['networks'][0]['walkers'][1]['cpg']['speed']:.3f} | "
+                                            f"{speeds[0][1]:.3f}")
+    for picture in ("postures.png", "angles.png", "speeds.png"):
+        assert (tmp_path / "both" / picture).stat().st_size > 0
+    assert not (tmp_path / "alone0" / "speeds.png").exists()
+
+
+def test_a_checkpoint_given_twice_is_refused(tmp_path, biped_checkpoint, capsys):
+    with pytest.raises(SystemExit) as exit:
+        walk.main(["--checkpoint", str(biped_checkpoint), str(biped_checkpoint), "--out", str(tmp_path / "out")])
+    error = capsys.readouterr().err
+    assert exit.value.code == 2 and error.count("\n") == 1 and "is given twice" in error, error
+    assert not (tmp_path / "out").exists()
+
+
+def test_speed_table_and_labels():
+    from biped import speed_table
+    from leakyrnn.cli import path_labels
+    table = speed_table.markdown([5.0, 4.0], [1.2, 1.0], {"a": ([1.26, 0.9], [False, True])}).splitlines()
+    assert table[2] == "| 5 | 1.200 | 1.260 | +5.0 % |" and table[3] == "| 4 | 1.000 | 0.900 fell | -10.0 % |"
+    assert table[4] == "| all | | monotone, 1 fell | worst 10.0 % |"
+    assert speed_table.is_monotone([5, 4, 6], [1.1, 1.0, 1.2]) and not speed_table.is_monotone([4, 5], [1.0, 1.0])
+    assert path_labels([Path("a/w.pt"), Path("b/v.pt")]) == ["w", "v"]
+    assert path_labels([Path("a/w.pt"), Path("b/w.pt")]) == ["a/w", "b/w"]
+    assert path_labels([Path("x/a/w.pt"), Path("y/a/w.pt")]) == ["x/a/w.pt", "y/a/w.pt"]
+
+
 def test_perturbations_reach_the_physics_and_the_summary(tmp_path):
     out = tmp_path / "walk"
     flags = ["--controller", "cpg", "--u0", "5", "--seconds", "0.3", "--no-progress", "--push", "0.1:1.5,0.2:-0.5",

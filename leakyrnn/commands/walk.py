@@ -4,6 +4,7 @@
     python walk.py --u0 4,5,6 --seconds 20 --gif    # three walkers in one batch, and an animation
     python walk.py --controller cpg --u0 5.5        # the CPG that the network learned from
     python walk.py --checkpoint runs/biped/RUN/checkpoint.pt --pd-law literal   # (4.10) as printed: falls
+    python walk.py --checkpoint biped/networks/walker.pt runs/biped/RUN/checkpoint.pt --u0 4,5,6   # side by side
     python walk.py --u0 4.5,5.5 --push 3:-1.5 --seconds 8   # a whole-body kick of -1.5 m/s at t = 3 s
     python walk.py --slope 2 --payload 10 --ground-stiffness 20000   # uphill 2°, 10 kg on the hip, stiffer ground
 
@@ -24,6 +25,11 @@ reference_tracking_error, against the network's own, and the CPG's own metrics u
 perturbations), postures.png (stick figures every 0.05 s over the first 5 s, like Figures 4.6/4.7),
 angles.png (θ1..θ4 over time) and with --gif walk.gif; the pictures show at most 8 walkers,
 spread evenly over the u0 list.
+
+Several --checkpoint files walk side by side, each at every u0 against the same CPG: summary.json then
+lists each network's metrics under "networks", the pictures give each drawn u0 one row per network,
+speeds.png draws every network's speed and the CPG's against u0, and the table of speeds against the
+CPG's (``biped.speed_table``) is printed and written to speeds.md.
 """
 
 from __future__ import annotations
@@ -33,15 +39,17 @@ import math
 import sys
 from pathlib import Path
 
+import torch
 from tqdm import tqdm
 
 import biped
-from biped import closed_loop, figures
+from biped import closed_loop, figures, speed_table
 from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
 from biped.simulate import simulate_walkers
-from leakyrnn.checkpoint import CheckpointError, write_json
-from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
+from leakyrnn.checkpoint import CheckpointError, atomic_writer, write_json
+from leakyrnn.cli import (OneLineParser, choice, fresh_directory, listing, number, path_labels,
+                          refuse_repeats)
 from leakyrnn.grid import format_value, shortened
 
 CONTROLLERS = ("rnn", "cpg")
@@ -65,8 +73,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = OneLineParser(prog="walk.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--controller", type=choice(CONTROLLERS), default="rnn",
                         help="rnn: a trained network through PD control (default); cpg: Taga's rhythm generator")
-    parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK,
-                        help="a biped training checkpoint (default: the bundled biped/networks/walker.pt)")
+    parser.add_argument("--checkpoint", type=Path, nargs="+", default=[BUNDLED_NETWORK], metavar="PATH",
+                        help="a biped training checkpoint (default: the bundled biped/networks/walker.pt); "
+                             "several walk side by side")
     parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[5.0], metavar="LIST",
                         help="tonic input(s), comma-separated; several walk as one batch (default 5.0)")
     parser.add_argument("--seconds", type=number(float, 1 / RECORD_HZ, True, MAX_SECONDS), default=10.0,
@@ -91,6 +100,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
+    refuse_repeats(parser, "--checkpoint", args.checkpoint)
     for time, _ in args.push:
         if not time < args.seconds:
             parser.error(f"argument --push: time {time:g} s lies outside the walk "
@@ -113,23 +123,26 @@ def progress_bar(description: str, enabled: bool):
     return update, bar
 
 
-def simulate(args, network):
-    """(the walk, the CPG's walk at the same u0 or None for the cpg controller)."""
+def simulate(args, networks: dict):
+    """({label: walk}, the CPG's walk at the same u0): one walk per network of ``networks`` {label: LeakyRNN},
+    or ({"cpg": the CPG's walk}, None) for the cpg controller."""
     options = dict(integrator=args.integrator, record_hz=RECORD_HZ, body=body_params(args), pushes=args.push)
     update, bar = progress_bar("CPG", not args.no_progress)
     cpg = simulate_walkers(args.u0, args.seconds, progress=update, **options)
     bar.close()
-    if network is None:
-        return cpg, None
-    update, bar = progress_bar("network + PD", not args.no_progress)
-    walk = closed_loop.drive_with_network(network, args.u0, args.seconds, pd_law=args.pd_law, progress=update,
-                                          **options)
-    bar.close()
-    return walk, cpg
+    if not networks:
+        return {"cpg": cpg}, None
+    walks = {}
+    for label, network in networks.items():
+        update, bar = progress_bar("network + PD" if len(networks) == 1 else f"{label} + PD", not args.no_progress)
+        walks[label] = closed_loop.drive_with_network(network, args.u0, args.seconds, pd_law=args.pd_law,
+                                                      progress=update, **options)
+        bar.close()
+    return walks, cpg
 
 
-def summarise(args, walk, cpg) -> dict:
-    """summary.json: the run's settings and each walker's metrics (at the top level for one u0)."""
+def walker_metrics(args, walk, cpg) -> dict:
+    """One walk's metrics: at the top level for one u0, else a list under "walkers"."""
     walkers = []
     for b, u0 in enumerate(args.u0):
         entry = {"u0": u0, **{name: getattr(walk, name)[b].item() for name in METRICS}}
@@ -138,38 +151,60 @@ def summarise(args, walk, cpg) -> dict:
             entry["reference_tracking_error"] = walk.tracking_error[b].item()
             entry["cpg"] = {name: getattr(cpg, name)[b].item() for name in METRICS}
         walkers.append(entry)
+    return walkers[0] if len(walkers) == 1 else {"walkers": walkers}
+
+
+def summarise(args, walks: dict, cpg) -> dict:
+    """summary.json: the run's settings and each walker's metrics (per network under "networks" for several)."""
     settings = {"controller": args.controller, "seconds": args.seconds, "integrator": args.integrator,
                 "pushes": [{"time": time, "dv": dv} for time, dv in args.push], "slope_deg": args.slope,
                 "payload_kg": args.payload, "ground_stiffness": args.ground_stiffness}
-    if cpg is not None:
-        settings.update(checkpoint=str(args.checkpoint), pd_law=args.pd_law)
-    return {**settings, **walkers[0]} if len(walkers) == 1 else {**settings, "walkers": walkers}
+    if len(walks) == 1:
+        if cpg is not None:
+            settings.update(checkpoint=str(args.checkpoint[0]), pd_law=args.pd_law)
+        return {**settings, **walker_metrics(args, *walks.values(), cpg)}
+    settings.update(checkpoints=[str(path) for path in args.checkpoint], pd_law=args.pd_law)
+    return {**settings, "networks": [{"label": label, "checkpoint": str(path), **walker_metrics(args, walk, cpg)}
+                                     for (label, walk), path in zip(walks.items(), args.checkpoint)]}
 
 
-def drawn_walkers(count: int) -> list[int]:
-    """The walkers the pictures show: all of them, or MAX_DRAWN spread evenly from first to last."""
-    if count <= MAX_DRAWN:
+def drawn_walkers(count: int, limit: int = MAX_DRAWN) -> list[int]:
+    """The walkers the pictures show: all of them, or ``limit`` spread evenly from first to last."""
+    if count <= limit:
         return list(range(count))
-    return sorted({round(i * (count - 1) / (MAX_DRAWN - 1)) for i in range(MAX_DRAWN)})
+    if limit == 1:
+        return [0]
+    return sorted({round(i * (count - 1) / (limit - 1)) for i in range(limit)})
 
 
-def draw(args, walk, cpg, out: Path) -> list[str]:
-    """postures.png, angles.png (and walk.gif) of the walkers :func:`drawn_walkers` picks."""
-    shown = drawn_walkers(len(args.u0))
-    labels = [f"{args.controller}, u0 = {args.u0[b]:g}" for b in shown]
-    hip, angles = walk.hip[:, shown], walk.angles[:, shown]
+def draw(args, walks: dict, cpg, out: Path) -> list[str]:
+    """postures.png, angles.png (and walk.gif) of the u0 :func:`drawn_walkers` picks, each walked by every
+    network of ``walks`` (one row each, at most MAX_DRAWN rows); speeds.png for several networks."""
+    shown = drawn_walkers(len(args.u0), max(1, MAX_DRAWN // len(walks)))
+    rows = [(b, label, walk) for b in shown for label, walk in walks.items()]
+    labels = [f"{args.controller if len(walks) == 1 else label}, u0 = {args.u0[b]:g}" for b, label, _ in rows]
+    hip, angles = (torch.stack([getattr(walk, name)[:, b] for b, _, walk in rows], dim=1) for name in ("hip", "angles"))
+    reference = None if cpg is None else torch.stack([walk.reference[:, b] for b, _, walk in rows], dim=1)
+    time = next(iter(walks.values())).time
     figures.plot_postures(hip, angles, RECORD_HZ, labels, out / "postures.png")
-    figures.plot_angles(walk.time, angles, labels, out / "angles.png",
-                        reference=None if cpg is None else walk.reference[:, shown],
-                        cpg=None if cpg is None else cpg.angles[:, shown])
+    figures.plot_angles(time, angles, labels, out / "angles.png", reference=reference,
+                        cpg=None if cpg is None else cpg.angles[:, [b for b, _, _ in rows]])
     pictures = ["postures.png", "angles.png"]
     if args.gif:
         figures.animate(hip, angles, RECORD_HZ, labels, out / "walk.gif")
         pictures.append("walk.gif")
+    if len(walks) > 1:
+        figures.plot_speeds(args.u0, cpg.speed.tolist(), speeds_of(walks), out / "speeds.png")
+        pictures.append("speeds.png")
     if len(shown) < len(args.u0):
         print(f"the pictures show {len(shown)} of the {len(args.u0)} walkers: u0 = "
               f"{', '.join(f'{args.u0[b]:g}' for b in shown)}")
     return pictures
+
+
+def speeds_of(walks: dict) -> dict:
+    """{label: (speeds, fells)} of every walk, as ``speed_table`` and ``figures.plot_speeds`` take them."""
+    return {label: (walk.speed.tolist(), walk.fell.tolist()) for label, walk in walks.items()}
 
 
 def main(argv=None) -> int:
@@ -177,7 +212,8 @@ def main(argv=None) -> int:
     try:
         if args.gif and not figures.animation.writers.is_available("pillow"):
             raise RuntimeError("--gif needs the pillow package (pip install pillow)")
-        network = closed_loop.load_network(args.checkpoint) if args.controller == "rnn" else None
+        paths = args.checkpoint if args.controller == "rnn" else []
+        networks = {label: closed_loop.load_network(path) for label, path in zip(path_labels(paths), paths)}
         name = shortened(f"{args.controller}_u0{','.join(map(format_value, args.u0))}")
         out = fresh_directory(args.out or Path("runs") / "walk" / name)
         out.mkdir(parents=True, exist_ok=True)
@@ -188,12 +224,20 @@ def main(argv=None) -> int:
         print(f"walk.py: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
         return 2
     try:
-        walk, cpg = simulate(args, network)
+        walks, cpg = simulate(args, networks)
     except KeyboardInterrupt:
         print(f"walk.py: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
         return 130
-    write_json(summarise(args, walk, cpg), out / "summary.json")
-    pictures = draw(args, walk, cpg, out)
+    write_json(summarise(args, walks, cpg), out / "summary.json")
+    pictures = draw(args, walks, cpg, out)
+    if len(walks) > 1:
+        table = speed_table.markdown(args.u0, cpg.speed.tolist(), speeds_of(walks))
+        with atomic_writer(out / "speeds.md") as file:
+            file.write((table + "\n").encode())
+        print(table)
+        print(f"results in {out}/: summary.json, speeds.md, {', '.join(pictures)}")
+        return 0
+    walk = next(iter(walks.values()))
     for b, u0 in enumerate(args.u0):
         state = "FELL" if walk.fell[b] else "walked"
         print(f"u0 = {u0:g}: {state}, speed {walk.speed[b].item():.3f} m/s over the second half, "
