@@ -19,9 +19,11 @@ compensated reference it was trained on) over the same seconds, averaged over th
 the network close to what it imitated.
 
 The search is CMA-ES (the ``cma`` package) over x, the offsets of the trainable parameters from the
-start network's: W ← W₀ + x on the rows of the hidden and output neurons (the input rows stay zero),
-τ ← τ₀ exp(x) for the hidden and output neurons (so a step is relative, whatever τ's size; τ ≥ τ_min
-(3.9) is then projected), or one of the two (--parameters). x starts at 0 with step size --sigma.
+start network's (--parameters, any of three groups): W ← W₀ + x on the rows of the hidden and output
+neurons (the input rows stay zero), split into the weights from the input neurons (input_weights,
+through which u0 acts) and the others (recurrent_weights), and τ ← τ₀ exp(x) for the hidden and output
+neurons (tau: a step is relative, whatever τ's size; τ ≥ τ_min (3.9) is then projected). x starts at
+0 with step size --sigma.
 The seed (numpy's, which cma draws from) fixes the whole run: the walks are deterministic.
 
 Writes into --out (default runs/finetune/<checkpoint name>_seed<seed>, never overwritten), after every
@@ -59,7 +61,7 @@ from .simulate import simulate_walkers
 from .task import network_inputs
 
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
-PARAMETERS = ("W", "tau")
+PARAMETERS = ("input_weights", "recurrent_weights", "tau")
 CURVE_COLUMNS = ("generation", "evaluations", "elapsed_s", "best", "median", "best_so_far", "sigma",
                  "worst_speed_error", "falls", "imitation_error")
 
@@ -84,21 +86,23 @@ class WalkObjective:
         self.targets, self.imitation_weight, self.pd_law = targets, imitation_weight, pd_law
         self.cpg_speeds = simulate_walkers(self.u0, seconds).speed
         self.W0, self.tau0 = start.W.detach().clone(), start.tau.detach().clone()
-        self.trainable = start.trainable_neurons.clone()
-        self.sizes = {"W": int(self.trainable.sum()) * start.n_neurons, "tau": int(self.trainable.sum())}
-        self.dimension = sum(self.sizes[name] for name in parameters)
+        trainable, from_input = start.trainable_neurons, torch.arange(start.n_neurons) < start.n_input
+        self.masks = {"input_weights": trainable[:, None] & from_input[None, :],
+                      "recurrent_weights": trainable[:, None] & ~from_input[None, :], "tau": trainable.clone()}
+        self.dimension = sum(int(self.masks[name].sum()) for name in parameters)
 
     def network(self, x: np.ndarray):
         """A copy of the start network moved by the offsets ``x`` (the search's coordinates)."""
         network = copy.deepcopy(self.start)
         offsets = torch.from_numpy(np.asarray(x, dtype=np.float64)).to(self.W0.dtype).split(
-            [self.sizes[name] for name in self.parameters])
+            [int(self.masks[name].sum()) for name in self.parameters])
         with torch.no_grad():
             for name, offset in zip(self.parameters, offsets):
-                if name == "W":
-                    network.W[self.trainable] = self.W0[self.trainable] + offset.view(-1, self.start.n_neurons)
+                mask = self.masks[name]
+                if name == "tau":
+                    network.tau[mask] = self.tau0[mask] * offset.exp()
                 else:
-                    network.tau[self.trainable] = self.tau0[self.trainable] * offset.exp()
+                    network.W[mask] = self.W0[mask] + offset
             network.project_tau_()
         return network
 
@@ -241,7 +245,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--seconds", type=number(float, 0.1, True, 60.0), default=10.0,
                         help="each walk's length in s, in [0.1, 60) (default 10)")
     parser.add_argument("--parameters", type=listing(choice(PARAMETERS)), default=list(PARAMETERS), metavar="LIST",
-                        help="what the search moves: W, tau or both (default W,tau)")
+                        help="what the search moves: input_weights (W's columns of the input neurons), "
+                             "recurrent_weights (its other columns), tau (default all three)")
     parser.add_argument("--imitation-weight", type=number(float, 0.0, True), default=0.01, metavar="LAMBDA",
                         help="λ, the weight of the imitation error E in J (>= 0; default 0.01)")
     parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment")

@@ -66,8 +66,9 @@ def test_the_objective_is_what_walk_py_and_train_py_measure(tmp_path):
 
 
 def test_test_u0_and_bad_flags_are_refused(tmp_path, capsys):
-    for flags, words in ((["--u0", "4,4.15"], "4.15 is not a training u0"), (["--u0", "4,4"], "--u0: 4.0 is given twice"),
-                         (["--parameters", "W,bias"], "invalid choice 'bias'"), (["--seed", "0"], "--seed"),
+    for flags, words in ((["--u0", "4,4.15"], "4.15 is not a training u0"),
+                         (["--u0", "4,4"], "--u0: 4.0 is given twice"), (["--seed", "0"], "--seed"),
+                         (["--parameters", "tau,bias"], "invalid choice 'bias'"),
                          (["--generations", "0"], "--generations")):
         try:
             status = finetune.main(flags + ["--out", str(tmp_path / "out")])
@@ -76,3 +77,20 @@ def test_test_u0_and_bad_flags_are_refused(tmp_path, capsys):
         error = capsys.readouterr().err
         assert status == 2 and error.count("\n") == 1 and words in error, error
     assert not (tmp_path / "out").exists()
+
+
+def test_each_parameter_group_moves_only_its_own_parameters():
+    start = closed_loop.load_network(finetune.BUNDLED_NETWORK)
+    targets = torch.zeros(11, 1, 4, dtype=torch.float64)
+    moved = {}
+    for group, size in (("input_weights", 14 * 2), ("recurrent_weights", 14 * 14), ("tau", 14)):
+        objective = finetune.WalkObjective(start, [group], [5.0], 0.1, targets, 0.0)
+        assert objective.dimension == size
+        network = objective.network(torch.full((size,), 0.5).numpy())
+        moved[group] = ((network.W != start.W).nonzero().tolist(), (network.tau != start.tau).nonzero().tolist())
+    assert moved["input_weights"] == ([[i, j] for i in range(2, 16) for j in range(2)], [])
+    assert moved["recurrent_weights"] == ([[i, j] for i in range(2, 16) for j in range(2, 16)], [])
+    assert moved["tau"] == ([], [[i] for i in range(2, 16)])
+    both = finetune.WalkObjective(start, ["tau", "input_weights"], [5.0], 0.1, targets, 0.0)
+    network = both.network(torch.cat([torch.full((14,), -100.0), torch.zeros(28)]).numpy())
+    assert (network.tau[2:] == start.tau_min).all()  # τ0 exp(x) projected onto τ >= τ_min (3.9)
