@@ -9,8 +9,9 @@
 3. The short grids of EXPERIMENTS, if their folders are present under ROOT.
 4. The scale hypothesis read off long runs at one small c (FLOW_RUNS, if present under ROOT).
 5. The walks of WALKS (walk.py's summary.json under ROOT/<folder>), if present: the thesis-recipe
-   networks beside the bundled network and the CPG at every u0; with ``--pictures DIR`` their
-   postures.png, reduced, go to DIR (a folder beside the report) and into the text.
+   networks beside the imitation network (biped/networks/walker_imitation.pt) and the CPG at every u0;
+   with ``--pictures DIR`` their postures.png, reduced, go to DIR (a folder beside the report) and
+   into the text.
 """
 import sys
 from pathlib import Path
@@ -62,7 +63,8 @@ FLOW_RUNS = [  # (activation, folder under ROOT, the thesis's tables at 1M and 2
 
 # (label, walk.py's --out folder under ROOT, its command)
 WALKS = [
-    ("bundled network (Adam, 10 s)", "walk-bundled", "python walk.py --u0 U0S --seconds 10"),
+    ("imitation network (Adam, 10 s)", "walk-bundled",
+     "python walk.py --checkpoint biped/networks/walker_imitation.pt --u0 U0S --seconds 10"),
 ] + [(f"thesis recipe, seed {seed}", f"walk-recipe-seed{seed}",
       f"python walk.py --checkpoint RECIPE/gd_lr0.01_relu_h10_seed{seed}/checkpoint.pt --u0 U0S --seconds 10")
      for seed in range(4)]
@@ -299,7 +301,7 @@ def main(root: Path, pictures: Path | None = None) -> str:
         parts += ["### A thesis-recipe walker", "",
                   "Plain gradient descent with Table 4.5's best stable configuration (rectifier, c = 0.01, "
                   "threshold 10), trained on 5 s (FLOW_RUNS' rectifier run), each of its networks walking "
-                  "10 s under the segment PD law beside the bundled network and the CPG; speed over the "
+                  "10 s under the segment PD law beside the imitation network and the CPG; speed over the "
                   "second half of the walk (and its difference from the CPG's):", "", walks, "",
                   recipe_text(root), "",
                   *(walk_pictures(root, pictures) if pictures is not None else [])]
