@@ -86,9 +86,10 @@ class WalkObjective:
         self.targets, self.imitation_weight, self.pd_law = targets, imitation_weight, pd_law
         self.cpg_speeds = simulate_walkers(self.u0, seconds).speed
         self.W0, self.tau0 = start.W.detach().clone(), start.tau.detach().clone()
-        trainable, from_input = start.trainable_neurons, torch.arange(start.n_neurons) < start.n_input
-        self.masks = {"input_weights": trainable[:, None] & from_input[None, :],
-                      "recurrent_weights": trainable[:, None] & ~from_input[None, :], "tau": trainable.clone()}
+        # W and τ hold the trained neurons' rows only (the input neurons are fixed, docs/model.md)
+        from_input = (torch.arange(start.n_neurons) < start.n_input).expand(self.W0.shape[0], -1)
+        self.masks = {"input_weights": from_input.clone(), "recurrent_weights": ~from_input,
+                      "tau": torch.ones_like(self.tau0, dtype=torch.bool)}
         self.dimension = sum(int(self.masks[name].sum()) for name in parameters)
 
     def network(self, x: np.ndarray):
