@@ -1,6 +1,6 @@
 """The code docs/own_model.md shows runs as shown: its blocks in order as one script in a fresh interpreter
-(its model class pickles from ``__main__``, as a user's would).  The README's "Use it in your own model"
-snippet shows the same machinery that tests/test_torch_integration.py checks piece by piece."""
+(its model class pickles from ``__main__``, as a user's would).  tests/test_torch_integration.py checks
+the same machinery piece by piece."""
 
 import os
 import re
