@@ -11,12 +11,12 @@ import argparse
 
 import torch
 
-ITERATIONS = 8  # power iterations for λ_max
-
 from biped.task import biped_task
 from leakyrnn.activations import get_activation
 from leakyrnn.reference import leaky_integrator_autograd
 from leakyrnn.training import TrainConfig, build_network
+
+ITERATIONS = 8  # power iterations for λ_max
 
 
 def probe(activation, seconds, seed=0, scale=1.0, input_scale=1.0):
