@@ -39,10 +39,10 @@ from leakyrnn.network import LeakyRNN
 from . import body as bd
 from . import simulate as sim
 from .integrators import check_dt, check_integrator
-from .task import network_inputs
+from .control import KD, KP, network_inputs
+from .task import biped_shape
 
 PD_LAWS = ("segment", "contact", "literal")
-KP, KD = 7000.0, 700.0  # thesis §4.5, "chosen by trial-and-error"
 
 
 @dataclass
@@ -109,18 +109,18 @@ def load_network(path) -> LeakyRNN:
     Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint."""
     payload = load_checkpoint(path, kind="biped")
     config, weights = payload["config"], payload.get("best_model", payload["model"])
-    hidden = config.get("hidden")
+    hidden, shape = config.get("hidden"), biped_shape()
     try:
-        if not isinstance(hidden, int) or weights["W"].shape != (hidden + 6, hidden + 6):
+        if not isinstance(hidden, int) or weights["W"].shape != (shape.neurons(hidden),) * 2:
             raise ValueError("its W does not fit its config's hidden size")
         if config.get("dtype", "float64") not in ("float64", "float32"):
             raise ValueError(f"dtype {config.get('dtype')!r}")
-        network = LeakyRNN(2, hidden, 4, dt=config["dt"], activation=config["activation"],
+        network = LeakyRNN(shape.n_input, hidden, shape.n_output, dt=config["dt"], activation=config["activation"],
                            tau_min=config.get("tau_min", 0.05), dtype=getattr(torch, config.get("dtype", "float64")))
         network.load_state_dict(weights)
     except (RuntimeError, ValueError, TypeError, AttributeError, KeyError) as error:
         detail = (str(error).strip().splitlines() or [""])[0][:160]
-        raise CheckpointError(f"checkpoint {path} does not hold a 2-{hidden}-4 walking network "
+        raise CheckpointError(f"checkpoint {path} does not hold a {shape.n_input}-{hidden}-{shape.n_output} walking network "
                               f"({type(error).__name__}: {detail})") from None
     return network
 

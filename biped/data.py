@@ -158,7 +158,7 @@ def _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, 
         warnings.warn(f"the CPG walker fell at u0 = {fallen}; its angles are not a walking pattern")
     reference = walk.angles
     if recorder is not None:
-        from .closed_loop import KD, KP
+        from .control import KD, KP
         from .compensation import compensation
         reference = reference + compensation(recorder.pd_terms(), dt, KP, KD)[:reference.shape[0]]
     filtered = zero_phase_lowpass(reference.numpy(), filter_taps)

@@ -7,19 +7,22 @@ initial posture (docs/biped.md#training-data).
 
 from __future__ import annotations
 
-import torch
+from leakyrnn.tasks import SequenceTask, TaskShape
 
-from leakyrnn.tasks import SequenceTask
-
-from .data import walking_data
+from .control import N_INPUT, network_inputs
+from .data import TEST_U0, TRAIN_U0, walking_data
+from .simulate import count_steps
 
 ANGLE_NAMES = ("theta1 (right thigh)", "theta2 (left thigh)", "theta3 (right shank)", "theta4 (left shank)")
 
 
-def network_inputs(u0: torch.Tensor, steps: int) -> torch.Tensor:
-    """(4.3): the constant inputs (u0, 0.5) for ``steps`` steps, (T, B, 2)."""
-    u0 = torch.as_tensor(u0, dtype=torch.float64).reshape(-1)
-    return torch.stack([u0, torch.full_like(u0, 0.5)], dim=-1).expand(steps, -1, -1).contiguous()
+def biped_shape(seconds: float = 10.0, sample_hz: float = 100.0, dt: float = 1e-4) -> TaskShape:
+    """The shape of ``biped_task(seconds, sample_hz=sample_hz, dt=dt)``: 2 inputs (4.3), 4 angles (4.4), and the
+    steps between the samples that ``walking_data`` keeps of a walk of ``seconds`` at body step ``dt``."""
+    body_steps, _ = count_steps(seconds, dt, 1 / dt)
+    samples = -(-body_steps // round(1 / (dt * sample_hz)))  # every factor-th body step, from the first
+    return TaskShape(n_input=N_INPUT, n_output=len(ANGLE_NAMES), steps=samples - 1,
+                     train_patterns=len(TRAIN_U0), test_patterns=len(TEST_U0))
 
 
 def biped_task(seconds: float = 10.0, **data_options) -> SequenceTask:

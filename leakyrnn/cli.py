@@ -1,9 +1,11 @@
 """What the command-line scripts share (train.py, walk.py): argparse value types that reject bad
-input in one line, a parser that exits with status 2 on it, and never overwriting a result folder."""
+input in one line, a parser that exits with status 2 on it, result folders named from the flags, and
+never overwriting a result folder."""
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 from pathlib import Path
 
@@ -62,3 +64,22 @@ def fresh_directory(path: Path) -> Path:
         n += 1
         candidate = path.with_name(f"{path.name}-{n}")
     return candidate
+
+
+def format_value(value) -> str:
+    """A setting as text: a float in ``%g`` where that reads back as the same float, else its
+    ``repr`` (0.1 and 0.1000001 stay two names)."""
+    if isinstance(value, float):
+        short = f"{value:g}"
+        return short if float(short) == value else repr(value)
+    return str(value)
+
+
+def shortened(name: str, limit: int = 120) -> str:
+    """``name``, or if longer than ``limit`` bytes its head and a hash of the whole (a file name may
+    hold at most 255 bytes; distinct names stay distinct)."""
+    if len(name.encode()) <= limit:
+        return name
+    digest = hashlib.sha256(name.encode()).hexdigest()[:16]
+    head = name.encode()[:limit - len(digest) - 1].decode(errors="ignore")
+    return f"{head}-{digest}"

@@ -10,13 +10,13 @@ standard JSON, so an error that was NaN or infinite reads back as None ("—").
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import math
 from dataclasses import replace
 from pathlib import Path
 
+from .cli import format_value
 from .training import TrainConfig, read_curves
 
 
@@ -30,27 +30,8 @@ def expand_grid(base: TrainConfig, values: dict[str, list]) -> list[tuple[dict, 
     return runs
 
 
-def format_value(value) -> str:
-    """A setting as text: a float in ``%g`` where that reads back as the same float, else its
-    ``repr`` (0.1 and 0.1000001 stay two names)."""
-    if isinstance(value, float):
-        short = f"{value:g}"
-        return short if float(short) == value else repr(value)
-    return str(value)
-
-
 def label_of(varied: dict) -> str:
     return ", ".join(f"{name}={format_value(value)}" for name, value in varied.items()) or "run"
-
-
-def shortened(name: str, limit: int = 120) -> str:
-    """``name``, or if longer than ``limit`` bytes its head and a hash of the whole (a file name may
-    hold at most 255 bytes; distinct names stay distinct)."""
-    if len(name.encode()) <= limit:
-        return name
-    digest = hashlib.sha256(name.encode()).hexdigest()[:16]
-    head = name.encode()[:limit - len(digest) - 1].decode(errors="ignore")
-    return f"{head}-{digest}"
 
 
 def _format(value: float | None, diverged: bool) -> str:

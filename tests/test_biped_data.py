@@ -6,6 +6,7 @@ import torch
 import biped.data as data
 from biped.body import BodyParams
 from biped.data import lowpass_taps, walking_data, zero_phase_lowpass
+from biped.task import biped_shape, biped_task
 
 TINY = dict(seconds=0.05, train_u0=(4.0, 5.0), test_u0=(6.0,))
 
@@ -82,3 +83,11 @@ def test_bad_input_is_refused(tmp_path):
         walking_data(**TINY, integrator="heun", cache_dir=tmp_path)
     with pytest.raises(ValueError, match="targets must be one of angles, compensated"):
         walking_data(**TINY, targets="torques", cache_dir=tmp_path)
+
+
+@pytest.mark.parametrize("seconds, sample_hz", [(0.05, 100.0), (0.0553, 100.0), (0.05, 200.0)])
+def test_biped_shape_is_the_shape_of_the_task(seconds, sample_hz, tmp_path):
+    """train.py sizes a run by ``biped_shape`` before any walk is simulated: it must be what the task holds."""
+    task = biped_task(seconds, sample_hz=sample_hz, cache_dir=tmp_path)
+    assert task.shape == biped_shape(seconds, sample_hz=sample_hz)
+    assert (task.shape.n_input, task.shape.n_output, task.shape.patterns) == (2, 4, 16)

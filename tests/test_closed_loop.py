@@ -9,7 +9,7 @@ from biped import body as bd
 from biped.closed_loop import (drive_with_network, interpolate_reference, network_reference, torque_matrices,
                                track_reference)
 from biped.simulate import simulate_walkers
-from biped.task import network_inputs
+from biped.control import network_inputs
 from leakyrnn.network import LeakyRNN
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -5,7 +5,7 @@ import math
 import torch
 
 from leakyrnn.loss import pattern_errors
-from leakyrnn.tasks import figure8_task
+from leakyrnn.tasks import figure8_shape, figure8_task
 
 
 def test_shapes_and_values_by_hand():
@@ -39,3 +39,10 @@ def test_other_dt_keeps_the_time_axis():
     task = figure8_task(dt=0.5)
     assert task.train_targets.shape[0] == 128
     torch.testing.assert_close(task.train_targets[1::2], figure8_task().train_targets)
+
+
+def test_figure8_shape_is_the_shape_of_the_task():
+    """train.py sizes a run by ``figure8_shape`` before it builds the task: it must be what the task holds."""
+    for dt, count in [(1.0, 8), (0.5, 8), (0.3, 1), (3.0, 4)]:
+        assert figure8_task(dt, count).shape == figure8_shape(dt, count)
+    assert figure8_shape().neurons(30) == 35

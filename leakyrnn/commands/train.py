@@ -30,17 +30,17 @@ import torch
 from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import FolderInUse, FolderLock
-from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
+from leakyrnn.cli import OneLineParser, choice, format_value, fresh_directory, listing, number, shortened
 from leakyrnn.distributed import Sweep, environment_int
-from leakyrnn.grid import expand_grid, format_value, label_of, run_result, shortened, write_report
+from leakyrnn.grid import expand_grid, label_of, run_result, write_report
 from leakyrnn.studies import run_study, split_study
-from leakyrnn.tasks import figure8_task
+from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
 from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
 from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, TrainConfig, TrainingInterrupted, fit,
                                fit_population, parse_dropout)
 from biped.data import TARGETS
-from biped.task import biped_task
+from biped.task import biped_shape, biped_task
 
 TASKS = tuple(TASK_DEFAULTS)
 BYTES = 8  # a float64
@@ -48,13 +48,13 @@ BYTES = 8  # a float64
 
 def check_size(config: TrainConfig, runs: int) -> None:
     """Refuse a run that leaves no time step or cannot fit in this machine's memory (estimated:
-    K weight matrices with their gradients and optimizer state, 16 patterns' trajectories)."""
+    K weight matrices with their gradients and optimizer state, the trajectories of the task's patterns)."""
     if config.task.startswith("figure8") and not PERIODS * PERIOD / config.dt >= 0.5:
         raise ValueError(f"--dt {config.dt:g} leaves no time step in a figure-8 pattern "
                          f"({PERIODS * PERIOD:g} time units): dt must be at most {2 * PERIODS * PERIOD:g}")
-    neurons = config.hidden + (5 if config.task.startswith("figure8") else 6)
-    steps = PERIODS * PERIOD / config.dt if config.task.startswith("figure8") else config.seconds / BIPED_DT
-    needed = BYTES * (4 * runs * neurons ** 2 + 3 * 16 * runs * neurons * steps)
+    shape = task_shape(config)
+    neurons, steps = shape.neurons(config.hidden), shape.steps
+    needed = BYTES * (4 * runs * neurons ** 2 + 3 * shape.patterns * runs * neurons * steps)
     if config.task == "biped":  # the CPG's walk is recorded at 10 kHz: 16 walkers' state
         needed += BYTES * 16 * 32 * config.seconds * 1e4
     memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -63,6 +63,13 @@ def check_size(config: TrainConfig, runs: int) -> None:
                          f"(--dt {config.dt:g}{f', --seconds {config.seconds:g}' if config.task == 'biped' else ''}) "
                          f"needs about {needed / 2 ** 30:.3g} GiB, more than this machine's "
                          f"{memory / 2 ** 30:.3g} GiB")
+
+
+def task_shape(config: TrainConfig) -> TaskShape:
+    """The sizes of ``build_task(config)``, known before its data is made."""
+    if config.task.startswith("figure8"):
+        return figure8_shape(config.dt, count=1 if config.task == "figure8_single" else 8)
+    return biped_shape(config.seconds, sample_hz=1 / BIPED_DT)
 
 
 def build_task(config: TrainConfig):

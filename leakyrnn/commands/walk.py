@@ -41,8 +41,7 @@ from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
 from biped.simulate import simulate_walkers
 from leakyrnn.checkpoint import CheckpointError, write_json
-from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
-from leakyrnn.grid import format_value, shortened
+from leakyrnn.cli import OneLineParser, choice, format_value, fresh_directory, listing, number, shortened
 
 CONTROLLERS = ("rnn", "cpg")
 BUNDLED_NETWORK = Path(biped.__file__).resolve().parent / "networks" / "walker.pt"

@@ -13,14 +13,25 @@ import math
 import torch
 
 from .sequence_task import SequenceTask
+from .shape import TaskShape
 
 PERIODS = 2
 PERIOD = 32.0  # time units per figure 8
 
 
+def figure8_steps(dt: float) -> int:
+    """Time steps of a pattern: two periods on the time axis t = k·dt."""
+    return round(PERIODS * PERIOD / dt)
+
+
+def figure8_shape(dt: float = 1.0, count: int = 8) -> TaskShape:
+    """The shape of ``figure8_task(dt, count)``: 3 inputs (3.2), 2 outputs (3.1), ``count`` patterns a set."""
+    return TaskShape(n_input=3, n_output=2, steps=figure8_steps(dt), train_patterns=count, test_patterns=count)
+
+
 def figure8_patterns(thetas: torch.Tensor, dt: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
     """Inputs (T, B, 3) by (3.2) and targets (T, B, 2) by (3.1) for rotations ``thetas`` (B,)."""
-    steps = round(PERIODS * PERIOD / dt)
+    steps = figure8_steps(dt)
     t = dt * torch.arange(1, steps + 1, dtype=torch.float64).unsqueeze(1)  # (T, 1)
     shape = torch.stack([torch.sin(math.pi * t / 16), torch.sin(math.pi * t / 8)], dim=-1)  # (T, 1, 2)
     cos, sin = torch.cos(thetas), torch.sin(thetas)

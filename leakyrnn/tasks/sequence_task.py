@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import torch
 
+from .shape import TaskShape
+
 
 @dataclass(frozen=True)
 class SequenceTask:
@@ -36,6 +38,11 @@ class SequenceTask:
     @property
     def n_output(self) -> int:
         return self.train_targets.shape[2]
+
+    @property
+    def shape(self) -> TaskShape:
+        return TaskShape(self.n_input, self.n_output, self.train_inputs.shape[0],
+                         self.train_inputs.shape[1], self.test_inputs.shape[1])
 
     def to(self, device=None, dtype=None) -> "SequenceTask":
         def move(tensor):
