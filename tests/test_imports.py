@@ -14,7 +14,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("leakyrnn", "biped")
-APPLICATIONS = ("leakyrnn.commands", "leakyrnn.studies", "leakyrnn.grid", "leakyrnn.report", "leakyrnn.cli")
+APPLICATIONS = ("leakyrnn.commands", "leakyrnn.studies", "leakyrnn.grid", "leakyrnn.report", "leakyrnn.claims",
+                "leakyrnn.comparison_figure", "leakyrnn.cli")
 
 
 def modules() -> dict[str, Path]:
