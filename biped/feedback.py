@@ -21,10 +21,12 @@ from typing import Callable, Optional, Sequence, Union
 
 import torch
 
+from leakyrnn.cell import LeakyRNNCell
+
 from . import body as bd
 from . import simulate as sim
 from .closed_loop import ClosedLoopResult, track_reference
-from .task import network_inputs
+from .control import network_inputs
 
 
 @dataclass
@@ -57,7 +59,7 @@ class NetworkController:
 
     def __init__(self, network, u0: Union[Sequence[float], torch.Tensor],
                  inputs: Optional[Callable[[Senses], torch.Tensor]] = None):
-        self.network, self.cell = network, network.cell
+        self.network, self.cell = network, LeakyRNNCell.from_network(network)
         self.u0 = sim.check_u0(u0)
         self.inputs = inputs
         self.state = None

@@ -58,7 +58,7 @@ from leakyrnn.loss import pattern_errors
 from . import closed_loop
 from .data import TRAIN_U0, walking_data
 from .simulate import simulate_walkers
-from .task import network_inputs
+from .control import network_inputs
 
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
 PARAMETERS = ("input_weights", "recurrent_weights", "tau")

@@ -4,7 +4,7 @@ A loop whose next input depends on the last output (feedback control, reinforcem
 learning, generation from the network's own output) cannot hand LeakyRNN the whole input
 sequence up front; it steps a :class:`LeakyRNNCell`::
 
-    cell = network.cell                  # shares the network's W, τ and input τ
+    cell = LeakyRNNCell.from_network(network)   # shares the network's W, τ and input τ
     y = network.initial_state(1)
     for k in range(T):
         y = cell(next_input(y), y)       # y(k+1) from I(k) and y(k)
@@ -38,7 +38,7 @@ class LeakyRNNCell(nn.Module):
     """One step of a LeakyRNN: ``cell(input, y) -> y_next``, as ``nn.RNNCell(input, hx)``.
 
     ``LeakyRNNCell(n_input, n_hidden, n_output, dt=..., **options)`` takes LeakyRNN's arguments
-    and builds one; ``LeakyRNNCell.from_network(network)`` (or ``network.cell``) steps an existing
+    and builds one; ``LeakyRNNCell.from_network(network)`` steps an existing
     one.  Either way the cell's only submodule is that :attr:`network`: its parameters
     (``network.W``, ``network.tau``), fixed input τ, activation, τ floor, dtype and device are
     the cell's, and ``cell.network`` runs whole sequences with them.

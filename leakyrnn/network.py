@@ -143,12 +143,6 @@ class LeakyRNN(nn.Module):
         return slice(self.n_input + self.n_hidden, self.n_neurons)
 
     @property
-    def cell(self):
-        """This network as a one-step :class:`~leakyrnn.LeakyRNNCell` (its parameters, not copies)."""
-        from .cell import LeakyRNNCell  # cell.py builds on this module
-        return LeakyRNNCell.from_network(self)
-
-    @property
     def tau_min(self) -> float:
         """The floor of τ (3.9), held by τ itself; setting it projects τ at once."""
         return self.tau.floor

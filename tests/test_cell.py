@@ -46,7 +46,7 @@ def test_a_loop_of_the_cell_is_the_network(kernel, dtype, batched):
     network = make(dtype)
     inputs, y0 = (t.requires_grad_() for t in _problem(dtype, batched))
     results = []
-    for run in (lambda: network(inputs, y0), lambda: _cell_loop(network.cell, inputs, y0)):
+    for run in (lambda: network(inputs, y0), lambda: _cell_loop(LeakyRNNCell.from_network(network), inputs, y0)):
         outputs, final = run()
         loss = outputs.sin().sum() + final.square().sum()
         results.append((outputs, final, *torch.autograd.grad(loss, (network.W, network.tau, inputs, y0))))
@@ -57,7 +57,7 @@ def test_a_loop_of_the_cell_is_the_network(kernel, dtype, batched):
 
 def test_the_cell_shares_the_networks_parameters():
     network = make()
-    cell = network.cell
+    cell = LeakyRNNCell.from_network(network)
     assert cell.network is network and LeakyRNNCell.from_network(network).network is network
     assert [name for name, _ in cell.named_parameters()] == ["network.W", "network.tau"]
     assert all(a is b for a, b in zip(cell.parameters(), network.parameters()))
@@ -76,7 +76,7 @@ def test_a_cell_built_from_arguments_is_the_network_of_those_arguments():
     assert all(torch.equal(a, b) for a, b in zip(cell.state_dict().values(), network.state_dict().values()))
     y = torch.rand(4, 9, dtype=DOUBLE)
     step_input = torch.rand(4, 2, dtype=DOUBLE)
-    assert torch.equal(cell(step_input, y), network.cell(step_input, y))
+    assert torch.equal(cell(step_input, y), LeakyRNNCell.from_network(network)(step_input, y))
     assert torch.equal(cell(step_input), cell(step_input, torch.zeros(4, 9, dtype=DOUBLE)))
 
 
@@ -87,11 +87,11 @@ def test_one_step_by_hand():
     a = network.dt / network.effective_tau().detach()
     drive = torch.sigmoid(y @ network.effective_weight().detach().T)
     drive[:, :2] += step_input
-    torch.testing.assert_close(network.cell(step_input, y), (1 - a) * y + a * drive, rtol=1e-15, atol=1e-15)
+    torch.testing.assert_close(LeakyRNNCell.from_network(network)(step_input, y), (1 - a) * y + a * drive, rtol=1e-15, atol=1e-15)
 
 
 def test_gradcheck_and_gradgradcheck_over_parameters_input_and_state():
-    cell = make().cell
+    cell = LeakyRNNCell.from_network(make())
     names = [name for name, _ in cell.named_parameters()]
     step_input, y = torch.rand(3, 2, dtype=DOUBLE), torch.rand(3, 9, dtype=DOUBLE)
     leaves = tuple(t.detach().clone().requires_grad_() for t in (*cell.parameters(), step_input, y))
@@ -104,7 +104,7 @@ def test_gradcheck_and_gradgradcheck_over_parameters_input_and_state():
 
 
 def test_torch_func_vmap_and_jacrev():
-    cell = make().cell
+    cell = LeakyRNNCell.from_network(make())
     params = {name: p.detach() for name, p in cell.named_parameters()}
     step_inputs, ys = torch.rand(4, 2, dtype=DOUBLE), torch.rand(4, 9, dtype=DOUBLE)
     vmapped = torch.func.vmap(lambda i, y: functional_call(cell, params, (i, y)))(step_inputs, ys)
@@ -115,7 +115,7 @@ def test_torch_func_vmap_and_jacrev():
 
 
 def test_torch_compile_and_jit_trace_give_the_eager_steps():
-    cell = make().cell
+    cell = LeakyRNNCell.from_network(make())
     step_input, y = torch.rand(3, 2, dtype=DOUBLE), torch.rand(3, 9, dtype=DOUBLE)
     eager = cell(step_input, y)
     compiled = torch.compile(cell, fullgraph=True)
@@ -129,7 +129,7 @@ def test_torch_compile_and_jit_trace_give_the_eager_steps():
 
 
 def test_a_whole_pickled_cell_loads_with_weights_only():
-    cell = make().cell
+    cell = LeakyRNNCell.from_network(make())
     buffer = io.BytesIO()
     torch.save(cell, buffer)
     buffer.seek(0)
@@ -149,4 +149,4 @@ def test_a_whole_pickled_cell_loads_with_weights_only():
 ])
 def test_bad_calls_are_refused_clearly(call, message):
     with pytest.raises((TypeError, ValueError), match=message):
-        call(make().cell)
+        call(LeakyRNNCell.from_network(make()))

@@ -7,7 +7,8 @@ import torch
 
 from biped import body as bd
 from biped import cpg as cp
-from biped.closed_loop import KD, KP, track_reference
+from biped.closed_loop import track_reference
+from biped.control import KD, KP
 from biped.compensation import MomentRecorder, compensation, segment_moments
 from biped.data import walking_data
 from biped.simulate import simulate_walkers
