@@ -12,7 +12,9 @@ instant and a changed parameter never serves stale data.
 import dataclasses
 import hashlib
 import json
+import math
 import os
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,8 +79,8 @@ def zero_phase_lowpass(signal: np.ndarray, taps: np.ndarray) -> np.ndarray:
 
 
 def default_cache_dir() -> Path:
-    """$LEAKYRNN_CACHE if set, else ~/.cache/leakyrnn."""
-    return Path(os.environ.get("LEAKYRNN_CACHE", Path.home() / ".cache" / "leakyrnn"))
+    """$LEAKYRNN_CACHE if set and not empty, else ~/.cache/leakyrnn."""
+    return Path(os.environ.get("LEAKYRNN_CACHE", "").strip() or Path.home() / ".cache" / "leakyrnn")
 
 
 def check_cache_folder(folder: Path) -> None:
@@ -126,10 +128,9 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
     path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = path / f"biped_walking_{digest}.npz"
-    if path.exists():
-        with np.load(path) as stored:
-            arrays = {name: stored[name] for name in stored.files}
-    else:
+    samples = math.ceil(round(float(seconds) / dt) / factor)  # count_steps' steps, every factor-th kept
+    arrays = _cached(path, (samples, len(train) + len(test), 4)) if path.exists() else None
+    if arrays is None:
         check_cache_folder(path.parent)
         arrays = _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress,
                          targets)
@@ -141,6 +142,25 @@ def walking_data(seconds: float = 10.0, train_u0: Sequence[float] = TRAIN_U0, te
                        test_u0=torch.tensor(test, dtype=torch.float64),
                        test_angles=torch.from_numpy(arrays["angles"][:, n_train:].copy()),
                        sample_hz=float(sample_hz), seconds=float(seconds))
+
+
+def _cached(path: Path, shape: tuple) -> Optional[dict]:
+    """The arrays of the cache file ``path``, checked to be what :func:`_record` stores (float64
+    angles of ``shape``, all finite); None, after a line on stderr naming the file and what is wrong
+    with it, where they are not: the caller records the data again and replaces the file."""
+    try:
+        with np.load(path, allow_pickle=False) as stored:
+            angles = stored["angles"]
+        if angles.dtype != np.float64 or angles.shape != shape:
+            problem = f"holds {angles.dtype} angles of shape {angles.shape}, not float64 of shape {shape}"
+        elif not np.isfinite(angles).all():
+            problem = f"holds {np.count_nonzero(~np.isfinite(angles))} angles that are NaN or infinite"
+        else:
+            return {"angles": angles}
+    except Exception as error:  # numpy raises many types for a cut, empty or foreign file
+        problem = f"is unreadable ({type(error).__name__})"
+    print(f"biped.data: the data cache {path} {problem}; recording the data again", file=sys.stderr)
+    return None
 
 
 def _record(train, test, seconds, dt, integrator, step_hz, filter_taps, factor, body, cpg, progress,
