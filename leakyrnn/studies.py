@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import shlex
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -191,7 +192,11 @@ def split_study(argv: list[str]) -> tuple[str | None, list[str]]:
 
 
 def run_study(name: str, overrides: list[str], train_main) -> int:
-    """Run every part of study ``name`` through ``train_main`` (train.py's main); 0 if all succeed."""
+    """Run every part of study ``name`` through ``train_main`` (train.py's main); 0 if all succeed.
+
+    With ``--resume`` among the overrides, each part whose folder exists continues, and the parts
+    not begun yet begin.  An interrupted study (status 130 or 143) ends with the line that resumes
+    all of it."""
     if name == "list":
         print(listing())
         return 0
@@ -200,12 +205,22 @@ def run_study(name: str, overrides: list[str], train_main) -> int:
     study = STUDIES[name]
     logdir, rest = _take_logdir(overrides)
     logdir = logdir or Path("runs") / "studies" / name
-    for part, _ in study.parts:
-        argv = study.argv(part, rest, logdir)
-        print(f"{study.source}, part {part}: python train.py {shlex.join(argv)}", flush=True)
-        status = train_main(argv)
-        if status:
-            return status
+    resuming = "--resume" in rest
+    fresh = [flag for flag in rest if flag != "--resume"]
+    resume_line = shlex.join(["python", "train.py", "--study", name, *fresh, "--logdir", str(logdir), "--resume"])
+    try:
+        for part, _ in study.parts:
+            begun = resuming and (logdir / part).is_dir()
+            argv = study.argv(part, fresh + ["--resume"] * begun, logdir)
+            print(f"{study.source}, part {part}: python train.py {shlex.join(argv)}", flush=True)
+            status = train_main(argv)
+            if status in (130, 143):
+                print(f"train.py: the whole study resumes with: {resume_line}", file=sys.stderr)
+            if status:
+                return status
+    except KeyboardInterrupt:
+        print(f"train.py: interrupted; the whole study resumes with: {resume_line}", file=sys.stderr)
+        return 130
     return 0
 
 
