@@ -3,8 +3,10 @@
 A checkpoint (or summary) is written to a temporary file beside its destination,
 flushed to disk, and renamed over it; a crash at any moment leaves either the old
 file or the new one, never a torn one (a temporary file left by a crash is removed
-by :func:`remove_stale_temporaries`).  One process at a time writes a run's folder:
-:class:`FolderLock`.  Checkpoints load without running code: :func:`load_checkpoint`.
+by :func:`remove_stale_temporaries`).  No file is written through a symbolic link: the
+rename replaces a link itself, :func:`append_to` and :class:`FolderLock` refuse one, and
+:func:`refuse_links` names one among a run's files.  One process at a time writes a run's
+folder: :class:`FolderLock`.  Checkpoints load without running code: :func:`load_checkpoint`.
 """
 
 from __future__ import annotations
@@ -49,6 +51,22 @@ def save_atomically(payload, path: str | os.PathLike) -> None:
         torch.save(_compact(payload), file)
 
 
+def append_to(path: str | os.PathLike):
+    """``path`` opened to append text, refused (``OSError`` ELOOP) where it is a symbolic link."""
+    handle = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW)
+    return os.fdopen(handle, "a", newline="")
+
+
+def refuse_links(folder: str | os.PathLike, names) -> None:
+    """Refuse the folder whose entry ``names`` holds a symbolic link: a run's files are written in
+    place, and a link would send the writes to a file of the link's choosing."""
+    folder = Path(folder)
+    for name in names:
+        if (folder / name).is_symlink():
+            raise CheckpointError(f"{folder / name} is a symbolic link; a run's files must be regular "
+                                  f"files (remove the link, or choose another folder)")
+
+
 def remove_stale_temporaries(path: str | os.PathLike) -> None:
     """Delete the temporary files a crash during :func:`atomic_writer` left beside ``path``."""
     path = Path(path)
@@ -82,7 +100,9 @@ class FolderLock:
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path) / self.name
-        self.file = open(self.path, "a")  # noqa: SIM115 (held until release)
+        refuse_links(self.path.parent, [self.name])
+        handle = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o644)
+        self.file = os.fdopen(handle, "a")
         try:
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

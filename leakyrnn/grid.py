@@ -17,6 +17,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+from .checkpoint import atomic_writer
 from .training import TrainConfig, read_curves
 
 
@@ -53,9 +54,12 @@ def shortened(name: str, limit: int = 120) -> str:
     return f"{head}-{digest}"
 
 
-def _format(value: float | None, diverged: bool) -> str:
+MARKS = {"diverged": "*", "too short to judge": "?"}  # summary.json's verdict → the table's mark
+
+
+def _format(value: float | None, mark: str) -> str:
     text = "—" if value is None or not math.isfinite(value) else f"{value:.4f}"
-    return text + ("*" if diverged else "")
+    return text + mark
 
 
 def run_result(label: str, run_dir: Path) -> dict:
@@ -80,11 +84,11 @@ def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, 
         color = f"C{index % 10}"
         train_axis.plot(curves["epoch"], curves["train_error"], color=color, label=label)
         test_axis.plot(curves["epoch"], curves["test_error"], color=color, label=label)
-        diverged = summary["diverged"]
-        rows.append(f"| {label} | {_format(summary['final_train_error'], diverged)} "
-                    f"| {_format(summary['best_train_error'], diverged)} "
-                    f"| {_format(summary['final_test_error'], diverged)} "
-                    f"| {_format(summary['best_test_error'], diverged)} ({summary['best_test_epoch']}) "
+        mark = MARKS.get(summary.get("verdict"), "*" if summary["diverged"] else "")  # older runs: no verdict
+        rows.append(f"| {label} | {_format(summary['final_train_error'], mark)} "
+                    f"| {_format(summary['best_train_error'], mark)} "
+                    f"| {_format(summary['final_test_error'], mark)} "
+                    f"| {_format(summary['best_test_error'], mark)} ({summary['best_test_epoch']}) "
                     f"| {summary['epochs_run']} |")
     for axis, name in ((train_axis, "training"), (test_axis, "test")):
         axis.set_title(f"{name} error (2.16)")
@@ -96,7 +100,12 @@ def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, 
     figure.suptitle(title)
     figure.tight_layout()
     picture, table = out_dir / "comparison.png", out_dir / "table.md"
-    figure.savefig(picture, dpi=110)
+    with atomic_writer(picture) as file:
+        figure.savefig(file, dpi=110, format="png")
     note = "\n\n`*`: the run diverged (stopped early); its best errors are from before it did.\n"
-    table.write_text(f"# {title}\n\n" + "\n".join(rows) + note)
+    if any(result["summary"].get("verdict") == "too short to judge" for result in results):
+        note += ("`?`: the run ends above its untrained error, too short for the divergence rule to judge "
+                 "(it needs half of --divergence-window).\n")
+    with atomic_writer(table) as file:
+        file.write((f"# {title}\n\n" + "\n".join(rows) + note).encode())
     return picture, table

@@ -34,8 +34,13 @@ divergence") when
    epochs (c = 1, seed 2, which then learns to 1.72; over seeds 4-11 at c = 1, 1360
    epochs, seed 6, then 2.38), while c = 3 and 10 never get below their start.
 
-The untrained network is evaluated once, at epoch 0 (not logged): it is the first
-"best", so a run that never improves on it keeps the untrained weights as its best.
+A run shorter than half the window that ends above its untrained error cannot be judged by
+rule 3: its summary's ``verdict`` says "too short to judge" (else "diverged" or "not
+diverged"), and train.py says so (``?`` in a grid's table).
+
+The untrained network is evaluated once, at epoch 0, and logged as epoch 0 of the curves
+(curves.csv, TensorBoard): it is the first "best", so a run that never improves on it keeps
+the untrained weights as its best.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ import contextlib
 import csv
 import io
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -54,8 +60,8 @@ from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from .checkpoint import (CheckpointError, FolderLock, load_checkpoint, remove_stale_temporaries,
-                         save_atomically, write_json)
+from .checkpoint import (CheckpointError, FolderLock, append_to, atomic_writer, load_checkpoint, refuse_links,
+                         remove_stale_temporaries, save_atomically, write_json)
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
@@ -72,6 +78,7 @@ WEIGHT_LIMIT = 1e12  # |W| or |τ| beyond this is divergence (rule 2): healthy f
 CHECKPOINT_KEYS = ("config", "model", "optimizer", "epoch", "elapsed_s", "best", "best_model", "diverged")
 OBJECTIVES = {"mse": pattern_errors, "xent": pattern_cross_entropies}  # what each loss trains on
 LOSSES = tuple(OBJECTIVES)
+RUN_FILES = ("checkpoint.pt", "curves.csv", "summary.json", FolderLock.name)  # what a run writes in place
 
 
 @dataclass
@@ -236,29 +243,67 @@ def log_image(writer: SummaryWriter, tag: str, image, step: int) -> None:
 
 
 class CurveFile:
-    """``curves.csv``: one row per evaluation; on resume, rows past the checkpoint are dropped."""
+    """``curves.csv``: one row per evaluation, the untrained network's (epoch 0) first.
+
+    The file is rewritten whole through a temporary file and a rename, and appended to without
+    following a symbolic link.  On resume the rows up to the checkpoint's epoch are kept, and
+    they must be as many as the checkpoint counted (``expected_rows``): a file cut short or
+    edited is refused, not continued.  A torn last row (a crash during an append) is dropped.
+    """
 
     header = ["epoch", "train_error", "test_error"]
 
-    def __init__(self, path: Path, resume_epoch: int | None):
+    def __init__(self, path: Path, resume_epoch: int | None = None, expected_rows: int | None = None):
         self.path = path
         rows = []
         if resume_epoch is not None and path.exists():
-            with path.open() as file:
-                rows = [row for row in csv.reader(file)][1:]
-            rows = [row for row in rows if len(row) == 3 and int(row[0]) <= resume_epoch]
-        with path.open("w", newline="") as file:
-            csv.writer(file).writerows([self.header, *rows])
+            rows = [row for row in curve_rows(path) if int(row[0]) <= resume_epoch]
+        if expected_rows is not None and len(rows) != expected_rows:
+            raise CheckpointError(f"{path} holds {len(rows)} rows up to epoch {resume_epoch}, but its checkpoint "
+                                  f"was written after {expected_rows}: the file was cut short or edited; "
+                                  f"restore it, or train the run again in a new folder")
+        text = io.StringIO()
+        csv.writer(text).writerows([self.header, *rows])
+        with atomic_writer(path) as file:
+            file.write(text.getvalue().encode())
+        self.rows = len(rows)
 
     def append(self, epoch: int, train_error: float, test_error: float) -> None:
-        with self.path.open("a", newline="") as file:
+        with append_to(self.path) as file:
             csv.writer(file).writerow([epoch, repr(train_error), repr(test_error)])
+        self.rows += 1
+
+
+def curve_rows(path: Path) -> list[list[str]]:
+    """The rows of ``curves.csv`` (epoch, training error, test error as written), checked: an
+    unfinished last line (torn by a crash during an append) is left out, any other line that is
+    not a row of non-decreasing epochs and finite errors is a ``ValueError`` naming it."""
+    text = Path(path).read_text()
+    lines = text.splitlines()
+    if not lines or lines[0] != ",".join(CurveFile.header):
+        raise ValueError(f"{path} is not a curves file (its first line is not {','.join(CurveFile.header)})")
+    if not text.endswith("\n"):
+        lines = lines[:-1]
+    rows, last = [], -1
+    for number, line in enumerate(lines[1:], start=2):
+        row = line.split(",")
+        try:
+            epoch = int(row[0])
+            good = len(row) == 3 and epoch >= last and all(math.isfinite(float(value)) for value in row[1:])
+        except ValueError:
+            good = False
+        if not good:
+            raise ValueError(f"{path} line {number} is not a row of epoch, training and test error "
+                             f"({line[:60]!r}): the file is torn or edited")
+        rows.append(row)
+        last = epoch
+    return rows
 
 
 def read_curves(path: Path) -> dict[str, list[float]]:
-    with Path(path).open() as file:
-        rows = list(csv.DictReader(file))
-    return {key: [float(row[key]) for row in rows] for key in CurveFile.header}
+    """A run's curves.csv as columns (with or without the epoch-0 row that older runs lack)."""
+    rows = curve_rows(path)
+    return {key: [float(row[column]) for row in rows] for column, key in enumerate(CurveFile.header)}
 
 
 class Run:
@@ -277,29 +322,48 @@ class Run:
         self.best_weights = {k: v.clone() for k, v in self.network.state_dict().items()}
         self.train_error = self.test_error = math.nan
         self.final_errors: dict[str, float] = {}  # "train", "test" (and "test_upper_half", … for groups)
+        self.curves, self.curve_rows, self.population_size = None, None, None  # the last two: as checkpointed
         self.logdir.mkdir(parents=True, exist_ok=True)
+        refuse_links(self.logdir.parent, [self.logdir.name])
         self.lock = FolderLock(self.logdir)  # held until finish (or the process ends)
         checkpoint = self.logdir / "checkpoint.pt"
         try:
+            refuse_links(self.logdir, RUN_FILES)
             remove_stale_temporaries(checkpoint)
             if resume:
                 self._load(config)
-            elif checkpoint.exists():
-                raise CheckpointError(f"{self.logdir} already holds a run (checkpoint.pt); continue it "
-                                      f"with resume (train.py --resume) or choose another folder")
+            else:
+                self._refuse_results()
+            # Begun: the untrained network was scored and logged.  Until then a run's checkpoint is its
+            # epoch-0 one, written before any other file, so a folder with files always has a checkpoint.
+            self.begun = resume and self.best["untrained_error"] is not None
+            if not self.begun:
+                self.save_checkpoint(0, 0.0)
+            self.curves = CurveFile(self.logdir / "curves.csv", *((self.start_epoch, self.curve_rows)
+                                                                  if self.begun else ()))
         except BaseException:
             self.lock.release()
             raise
         self.was_finished = resume and (self.start_epoch >= config.epochs or self.diverged)
-        self.curves = CurveFile(self.logdir / "curves.csv", self.start_epoch if resume else None)
         # TensorBoard hides what earlier event files hold from purge_step on: a resumed run logged
         # its checkpoint's epoch already, one started over logged nothing that stays.
-        self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch + 1 if resume else 0)
+        self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch + 1 if self.begun else 0)
         write_error_layout(self.writer)
         # Per split, laid out at the first plot; a population's runs share them (one task).
         self.figures: dict[str, OutputsFigure] = {} if figures is None else figures
         self.epoch, self.stopped = self.start_epoch, self.diverged
         self.checkpoint_epoch = self.start_epoch if resume else 0  # the epoch a resume would continue from
+
+    def _refuse_results(self) -> None:
+        """A new run never overwrites a result: refuse a folder that holds a run's files already."""
+        taken = [name for name in RUN_FILES if name != FolderLock.name and os.path.lexists(self.logdir / name)]
+        if "checkpoint.pt" in taken:
+            raise CheckpointError(f"{self.logdir} already holds a run (checkpoint.pt); continue it "
+                                  f"with resume (train.py --resume) or choose another folder")
+        if taken:
+            raise CheckpointError(f"{self.logdir} holds {', '.join(taken)} but no checkpoint.pt: not a run "
+                                  f"that can continue, and a new one would overwrite them; move them away "
+                                  f"or choose another folder")
 
     def _load(self, config: TrainConfig) -> None:
         path = self.logdir / "checkpoint.pt"
@@ -322,6 +386,12 @@ class Run:
             self.train_error = float(errors.get("train", math.nan))
             self.test_error = float(errors.get("test", math.nan))
             self.final_errors = {name: float(value) for name, value in errors.get("final", {}).items()}
+            self.curve_rows, self.population_size = state.get("curve_rows"), state.get("population_size")
+            for name, value in self.network.state_dict().items():
+                best = self.best_weights[name]
+                if best.shape != value.shape or best.dtype != value.dtype:
+                    raise ValueError(f"its best_model's {name} is {tuple(best.shape)} {best.dtype}, "
+                                     f"the network's {tuple(value.shape)} {value.dtype}")
         except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as error:
             detail = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
             raise CheckpointError(f"checkpoint {path} does not fit this run ({type(error).__name__}: "
@@ -376,13 +446,18 @@ class Run:
         save_atomically({"config": asdict(self.config), "model": self.network.state_dict(),
                          "optimizer": self.optimizer.state_dict(), "epoch": epoch, "elapsed_s": seconds,
                          "best": self.best, "best_model": self.best_weights, "diverged": self.diverged,
-                         "errors": errors},
+                         "errors": errors, "curve_rows": 0 if self.curves is None else self.curves.rows,
+                         "population_size": self.population_size},
                         self.logdir / "checkpoint.pt")
 
-    def record_untrained(self, scores: dict) -> None:
-        """The untrained network's errors (epoch 0): the first best, and rule 3's yardstick."""
+    def record_untrained(self, scores: dict, task: SequenceTask) -> None:
+        """The untrained network's errors (epoch 0): the first best, and rule 3's yardstick; logged as
+        epoch 0 of the curves (curves.csv, TensorBoard) where finite."""
         train_error, test_error = scores["train"][1].mean().item(), scores["test"][1].mean().item()
         self.best.update(untrained_error=train_error)
+        if math.isfinite(train_error) and math.isfinite(test_error):
+            self.curves.append(0, train_error, test_error)
+            self.log(0, scores, task, {})
         if math.isfinite(train_error):
             self.best.update(train_error=train_error, train_epoch=0)
         if math.isfinite(test_error):
@@ -402,6 +477,15 @@ class Run:
         if not math.isfinite(largest) or largest > WEIGHT_LIMIT or stalled:
             self.diverged = self.stopped = True
 
+    def log(self, done: int, scores: dict, task: SequenceTask, scalars: dict) -> None:
+        """``scalars`` and an evaluation's errors, each pattern's error and the smallest τ, to TensorBoard."""
+        scalars = {**scalars, **{f"error/{name}": errors.mean().item() for name, (_, errors) in scores.items()}}
+        scalars["tau/min"] = self.network.tau[self.network.n_input:].min().item()
+        for split, labels in (("train", task.train_labels), ("test", task.test_labels)):
+            for label, error in zip(labels, scores[split][1].tolist()):
+                scalars[f"pattern_error/{split}/{label}"] = error
+        log_scalars(self.writer, scalars, done)
+
     def record(self, done: int, loss: float, scores: dict, task: SequenceTask) -> None:
         """Log an evaluation: curves, each pattern's error, the smallest τ, figures; track the best;
         check for divergence."""
@@ -412,13 +496,7 @@ class Run:
             return
         self.curves.append(done, self.train_error, self.test_error)
         self.final_errors = mean_errors
-        scalars = {"loss/train_step": loss}  # the optimised cost, before the step
-        scalars.update({f"error/{name}": error for name, error in self.final_errors.items()})
-        scalars["tau/min"] = self.network.tau[self.network.n_input:].min().item()
-        for split, labels in (("train", task.train_labels), ("test", task.test_labels)):
-            for label, error in zip(labels, scores[split][1].tolist()):
-                scalars[f"pattern_error/{split}/{label}"] = error
-        log_scalars(self.writer, scalars, done)
+        self.log(done, scores, task, {"loss/train_step": loss})  # the optimised cost, before the step
         if self.train_error < self.best["train_error"]:
             self.best.update(train_error=self.train_error, train_epoch=done)
             self.best_weights = {k: v.clone() for k, v in self.network.state_dict().items()}
@@ -433,18 +511,31 @@ class Run:
                 log_image(self.writer, f"outputs/{split}", image, done)
         self.check_bounded_divergence(done)
 
+    def verdict(self) -> str:
+        """The divergence rule's verdict: "diverged", "not diverged", or "too short to judge" for a
+        run that ends above its untrained error before rule 3 could have seen half its window."""
+        window = self.config.divergence_window
+        if self.diverged:
+            return "diverged"
+        if window and self.best["worse_since"] is not None and self.epoch < window / 2:
+            return "too short to judge"
+        return "not diverged"
+
     def finish(self, wall_time: float, population_size: int) -> dict:
         """Write the last checkpoint and summary.json (standard JSON: a NaN error is null) and unlock;
         a run that had finished before it was resumed keeps its own wall time and results."""
         self.writer.close()
         if self.was_finished:
             wall_time = self.elapsed
+            population_size = self.population_size or population_size
+        self.population_size = population_size
         self.save_checkpoint(self.epoch, wall_time)  # its best_model holds the best weights, diverged or not
         summary = {
             "final_train_error": self.train_error, "final_test_error": self.test_error,
             "best_train_error": self.best["train_error"], "best_train_epoch": self.best["train_epoch"],
             "best_test_error": self.best["test_error"], "best_test_epoch": self.best["test_epoch"],
-            "epochs_run": self.epoch, "diverged": self.diverged, "wall_time_s": wall_time,
+            "epochs_run": self.epoch, "diverged": self.diverged, "verdict": self.verdict(),
+            "wall_time_s": wall_time,
             "seconds_per_epoch": wall_time / max(self.epoch, 1), "population_size": population_size,
             "final_errors": self.final_errors,
             "config": asdict(self.config),
@@ -503,8 +594,8 @@ def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: b
     run = Run(config, task, logdir, resume)
     network, optimizer, objective = run.network, run.optimizer, OBJECTIVES[config.loss]
     y0 = network.initial_state(task.train_inputs.shape[1], task.train_initial_outputs)
-    if run.start_epoch == 0:
-        run.record_untrained(run.scores(task))
+    if not run.begun:
+        run.record_untrained(run.scores(task), task)
     started = time.perf_counter() - run.elapsed
     bar = _progress_bar(task.name, run.start_epoch, config.epochs, progress)
     with _interrupted_as_training_interrupted([run], bar):
@@ -585,9 +676,9 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
             run.lock.release()
         raise
     population = Population([run.network for run in runs], [run.optimizer for run in runs])
-    fresh = [position for position, run in enumerate(runs) if run.start_epoch == 0]
+    fresh = [position for position, run in enumerate(runs) if not run.begun]
     for position, scores in zip(fresh, population_scores(population, runs, fresh, task) if fresh else []):
-        runs[position].record_untrained(scores)
+        runs[position].record_untrained(scores, task)
     started = time.perf_counter() - max(run.elapsed for run in runs)
     bar = _progress_bar(task.name if len(runs) == 1 else f"{task.name} x{len(runs)}",
                         min(run.start_epoch for run in runs), config.epochs, progress)
@@ -604,7 +695,9 @@ def _train(runs: list[Run], population: Population, task: SequenceTask, objectiv
     for epoch in bar:
         active = [k for k, run in enumerate(runs) if not run.stopped and run.start_epoch <= epoch]
         if not active:
-            break
+            if all(run.stopped for run in runs):
+                break
+            continue  # the runs left resume at a later epoch
         connectivities = [runs[k].training_mask(epoch) for k in active]
         outputs = population.outputs(active, task.train_inputs, task.train_initial_outputs, connectivities)
         losses = objective(outputs, task.train_targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)

@@ -164,7 +164,7 @@ def test_plot_every_0_means_no_figures(tmp_path):
                        "--no-progress"]) == 0
     events = EventAccumulator(str(tmp_path / "run"))
     events.Reload()
-    assert events.Tags()["images"] == [] and len(events.Scalars("error/train")) == 2
+    assert events.Tags()["images"] == [] and [event.step for event in events.Scalars("error/train")] == [0, 1, 2]
 
 
 def test_summary_json_is_standard_json(tmp_path):
@@ -267,11 +267,9 @@ if __name__ == "__main__":  # the table of the closing note
 
 
 def test_curves_csv_that_is_a_folder_gives_one_line(tmp_path, capsys):
-    """A folder (without a checkpoint) whose curves.csv is a directory: --resume starts the run over,
-    says so, then cannot write its curves: one error line, exit status 2."""
+    """A folder (without a checkpoint) whose curves.csv is a directory: --resume refuses it in one line."""
     (tmp_path / "run" / "curves.csv").mkdir(parents=True)
     status, err = run_tool(train, ["--epochs", "2", "--logdir", str(tmp_path / "run"), "--resume", "--no-progress"],
                            capsys)
-    starting_over, error = err.strip().splitlines()
-    assert status == 2 and "starting that run over" in starting_over
-    assert error == f"train.py: error: cannot write {tmp_path / 'run' / 'curves.csv'}: Is a directory"
+    assert one_line(status, err, f"--resume: {tmp_path / 'run'} holds no run to continue (no checkpoint.pt) but "
+                                 f"holds curves.csv, which a new run would overwrite"), err

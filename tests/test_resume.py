@@ -140,8 +140,8 @@ def test_ctrl_c_gives_one_line_and_resume_keeps_every_tensorboard_point(tmp_path
     (logdir / "checkpoint.pt.x1y2.tmp").write_bytes(b"left by a crash during a checkpoint write")
     assert main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)[0] == 0
     assert not list(logdir.glob("*.tmp"))  # a stale temporary is removed
-    assert steps(logdir) == [10, 20, 30, 40]  # 20 kept (the checkpoint's epoch), 30 purged and logged again
-    assert curve_epochs(logdir) == [10, 20, 30, 40]
+    assert steps(logdir) == [0, 10, 20, 30, 40]  # 20 kept (the checkpoint's epoch), 30 purged and logged again
+    assert curve_epochs(logdir) == [0, 10, 20, 30, 40]
 
 
 def test_resuming_a_finished_run_or_grid_changes_nothing(tmp_path, capsys):
@@ -160,33 +160,35 @@ def test_resuming_a_finished_run_or_grid_changes_nothing(tmp_path, capsys):
     assert "—" not in (grid / "table.md").read_text()
 
 
-def test_a_single_run_stopped_before_its_first_checkpoint_starts_over(tmp_path, monkeypatch, capsys):
+def test_a_single_run_stopped_before_its_first_checkpoint_continues_from_epoch_0(tmp_path, monkeypatch, capsys):
+    """A run's epoch-0 checkpoint is written before any other file: a run stopped before its first
+    periodic checkpoint resumes from it, silently, with no duplicated point."""
     logdir = tmp_path / "run"
     interrupt_at(monkeypatch, 15)
     status, err = main([*QUICK, "--logdir", str(logdir)], capsys)
     assert status == 130 and "(continues from epoch 0)" in err
     status, err = main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)
-    assert status == 0 and err.strip() == (f"train.py: {logdir} has no checkpoint.pt (stopped before its first one); "
-                                           f"starting that run over from epoch 0")
-    assert steps(logdir) == [10, 20, 30, 40] and curve_epochs(logdir) == [10, 20, 30, 40]
+    assert status == 0 and err == ""
+    assert steps(logdir) == [0, 10, 20, 30, 40] and curve_epochs(logdir) == [0, 10, 20, 30, 40]
+    alone = tmp_path / "alone"
+    assert main([*QUICK, "--logdir", str(alone)], capsys)[0] == 0
+    assert (alone / "curves.csv").read_bytes() == (logdir / "curves.csv").read_bytes()
 
 
-def test_a_grid_run_without_its_checkpoint_starts_over_alone(tmp_path, monkeypatch, capsys):
+def test_a_grid_run_without_its_checkpoint_is_refused_and_kept(tmp_path, monkeypatch, capsys):
     grid = tmp_path / "grid"
     flags = [*QUICK, "--lr", "0.1,0.3", "--logdir", str(grid)]
     interrupt_at(monkeypatch, 31)
     assert main(flags, capsys)[0] == 130
-    kept, lost = grid / "gd_lr0.1_sigmoid_h30_seed0", grid / "gd_lr0.3_sigmoid_h30_seed0"
+    lost = grid / "gd_lr0.3_sigmoid_h30_seed0"
     (lost / "checkpoint.pt").unlink()
+    before = (lost / "curves.csv").read_bytes()
     status, err = main([*flags, "--resume"], capsys)
-    assert status == 0 and err.strip() == (f"train.py: {lost} has no checkpoint.pt (stopped before its first one); "
-                                           f"starting that run over from epoch 0")
-    for logdir in (kept, lost):  # no duplicated steps in either
-        assert steps(logdir) == [10, 20, 30, 40] and curve_epochs(logdir) == [10, 20, 30, 40]
-    alone = tmp_path / "alone"
-    assert main([*QUICK, "--lr", "0.3", "--logdir", str(alone)], capsys)[0] == 0
-    assert torch.equal(torch.load(lost / "checkpoint.pt", weights_only=True)["model"]["W"],
-                       torch.load(alone / "checkpoint.pt", weights_only=True)["model"]["W"])
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"train.py: error: --resume: {lost} holds no run to continue (no checkpoint.pt) "
+                          f"but holds curves.csv, events.out.tfevents"), err
+    assert err.strip().endswith("which a new run would overwrite; move them away or choose another --logdir")
+    assert (lost / "curves.csv").read_bytes() == before
 
 
 def test_a_second_writer_is_refused(tmp_path, capsys):

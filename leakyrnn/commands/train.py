@@ -10,18 +10,22 @@ Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
 into its directory (by default a name under runs/ built from the flags).  A
 grid also writes comparison.png (the runs' curves overlaid) and table.md.
 Flags marked LIST take comma-separated values; a LIST flag with several values
-makes a grid.  --resume continues the run (or grid) in --logdir; a run killed
-before its first checkpoint starts over.  One process at a time writes a run's
-folder.  Bad input gets one line on stderr and exit status 2; Ctrl-C one line
-with the command that resumes, and exit status 130.
+makes a grid.  --resume continues the run (or grid) in --logdir, from wherever it
+was stopped; it never overwrites files it cannot continue from (a folder with
+results but no checkpoint.pt is refused).  One process at a time writes a run's
+folder.  Bad input gets one line on stderr and exit status 2; Ctrl-C (or SIGTERM)
+one line with the command that resumes, and exit status 130 (143).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shlex
+import signal
 import sys
+import threading
 from dataclasses import fields
 from pathlib import Path
 
@@ -203,7 +207,9 @@ def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]
     """The configuration shared by every run, and the settings the grid varies."""
     given = {name: getattr(args, name) for name in GRID_FLAGS if getattr(args, name) is not None}
     for name, values in given.items():
-        repeated = sorted({format_value(value) for value in values if values.count(value) > 1})
+        same = parse_dropout if name == "dropout" else format_value  # random:0.5 and random:.5 are one value
+        keys = [same(value) for value in values]
+        repeated = sorted({format_value(value) for value, key in zip(values, keys) if keys.count(key) > 1})
         if repeated:
             raise ValueError(f"--{name.replace('_', '-')} lists {', '.join(repeated)} more than once; "
                              f"each value makes one run, give each once")
@@ -242,25 +248,53 @@ def populations(runs: list, size: int) -> list[list]:
 
 
 def continues(logdir: Path, in_grid: bool) -> bool:
-    """For --resume: whether the run in ``logdir`` continues from its checkpoint.  A run killed
-    before its first checkpoint starts over (said on stderr); a grid's run not begun yet begins."""
-    if (logdir / "checkpoint.pt").exists():
+    """For --resume: whether the run in ``logdir`` continues from its checkpoint (True), or begins
+    (False) in a folder that holds nothing of it yet (a run stopped before it wrote anything, a
+    grid's run not begun).  A folder holding files but no checkpoint.pt is refused: a new run
+    would overwrite what it cannot continue from."""
+    if os.path.lexists(logdir / "checkpoint.pt"):
         return True
-    if logdir.is_dir() and any(path.name != FolderLock.name for path in logdir.iterdir()):
-        FolderLock(logdir).release()  # refuse now, before saying anything, if another process writes it
-        print(f"train.py: {logdir} has no checkpoint.pt (stopped before its first one); "
-              f"starting that run over from epoch 0", file=sys.stderr)
-        return False
-    if in_grid:
+    held = sorted(path.name for path in logdir.iterdir()
+                  if path.name != FolderLock.name and not (path.name.startswith("checkpoint.pt.")
+                                                           and path.name.endswith(".tmp"))) if logdir.is_dir() else []
+    runs = [path.parent.name for path in sorted(logdir.glob("*/checkpoint.pt"))] if held and not in_grid else []
+    if runs:
+        raise ValueError(f"--resume: {logdir} is a grid's folder (its runs: {', '.join(runs[:2])}"
+                         f"{', …' if len(runs) > 2 else ''}); resume it with the LIST flags that made it")
+    if held:
+        raise ValueError(f"--resume: {logdir} holds no run to continue (no checkpoint.pt) but holds "
+                         f"{', '.join(held[:3])}{', …' if len(held) > 3 else ''}, which a new run would "
+                         f"overwrite; move them away or choose another --logdir")
+    if in_grid or logdir.is_dir():
         return False
     raise ValueError(f"--resume: {logdir} holds no run to continue (no checkpoint.pt)")
+
+
+def check_grid_folder(folder: Path, names: list[str]) -> None:
+    """For --resume of a grid: ``folder`` must be this grid's (a single run's folder, or runs of
+    other settings, mean other flags than those that made it)."""
+    if not folder.is_dir():
+        raise ValueError(f"--resume: {folder} holds no grid to continue")
+    if os.path.lexists(folder / "checkpoint.pt"):
+        raise ValueError(f"--resume: {folder} holds a single run (checkpoint.pt), not a grid; resume it "
+                         f"without LIST flags of several values")
+    others = sorted(path.parent.name for path in folder.glob("*/checkpoint.pt") if path.parent.name not in names)
+    if others:
+        raise ValueError(f"--resume: {folder} holds runs this grid does not ({', '.join(others[:2])}"
+                         f"{', …' if len(others) > 2 else ''}); resume it with the LIST flags that made it")
 
 
 def report(summary: dict, logdir: Path) -> None:
     def shown(value):
         return "—" if value is None else f"{value:.4f}"
 
-    state = "diverged (*)" if summary["diverged"] else "done"
+    state = {"diverged": "diverged (*)", "too short to judge": "done, too short to judge (?)"}.get(
+        summary.get("verdict"), "done")
+    if summary.get("verdict") == "too short to judge":
+        window = summary["config"]["divergence_window"]
+        print(f"train.py: {logdir.name} ends above its untrained error after {summary['epochs_run']} epochs; "
+              f"the divergence rule needs {window // 2} (half of --divergence-window {window}) to judge it",
+              file=sys.stderr)
     print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
           f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch; training error "
           f"{shown(summary['final_train_error'])} (best {shown(summary['best_train_error'])}), test error "
@@ -288,7 +322,35 @@ def resume_command(argv: list[str], folder: Path) -> str:
     return shlex.join(["python", "train.py", *kept, "--logdir", str(folder), "--resume"])
 
 
+SIGNALS = {"received": None}  # the signal that interrupted main, if any: its exit status is 128 + it
+
+
+def _terminated(signum, frame):
+    SIGNALS["received"] = signum
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM in the block is a Ctrl-C (the run stops where a resume continues it)."""
+    SIGNALS["received"] = None
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv=None) -> int:
+    with _sigterm_as_interrupt():
+        status = _main(argv)
+    return 128 + SIGNALS["received"] if status == 130 and SIGNALS["received"] else status
+
+
+def _main(argv=None) -> int:
     study, argv = split_study(sys.argv[1:] if argv is None else list(argv))
     if study is not None:
         try:
@@ -305,6 +367,9 @@ def main(argv=None) -> int:
         check_size(config, min(len(runs), args.population))
         task = build_task(config)
         if not varied:
+            if environment_int("WORLD_SIZE", 1, 1) > 1:
+                raise ValueError("torchrun splits a grid's runs among its ranks; a single run trains in one "
+                                 "process: run it without torchrun")
             folder = args.logdir if args.resume else fresh_directory(
                 args.logdir or Path("runs") / config.task / run_name(config))
             summary = fit(config, task, folder, progress=not args.no_progress,
@@ -317,8 +382,8 @@ def main(argv=None) -> int:
         if len(set(names)) < len(names):
             twice = sorted({name for name in names if names.count(name) > 1})
             raise ValueError(f"two runs of the grid would share the folder {twice[0]}")
-        if args.resume and not args.logdir.is_dir():
-            raise ValueError(f"--resume: {args.logdir} holds no grid to continue")
+        if args.resume:
+            check_grid_folder(args.logdir, names)
         sweep = Sweep(config.device)  # under torchrun, each rank trains its share of the grid
         if sweep.world_size > 1 and args.logdir is None:
             raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
@@ -348,7 +413,10 @@ def main(argv=None) -> int:
               f"(continues from epoch {stop.checkpoint_epoch})", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
-        print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
+        if folder is not None and folder.is_dir() and any(folder.iterdir()):
+            print(f"train.py: interrupted; resume with: {resume_command(argv, folder)}", file=sys.stderr)
+        else:
+            print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
         return 130
     except (ValueError, TypeError, FolderInUse) as error:  # CheckpointError is a ValueError
         print(f"train.py: error: {error}", file=sys.stderr)
