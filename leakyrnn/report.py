@@ -27,6 +27,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from .checkpoint import atomic_writer  # noqa: E402
 from .studies import STUDIES, Study  # noqa: E402
 from .training import TrainConfig, read_curves  # noqa: E402
 
@@ -68,8 +69,15 @@ def _number(value) -> float:
 
 
 def read_summary(path: Path) -> dict:
-    """summary.json, whether it writes NaN/Infinity (Python's json) or null."""
-    return json.loads(path.read_text())
+    """summary.json, whether it writes NaN/Infinity (Python's json) or null; a ``ValueError`` naming
+    the file where it is unreadable, torn or not a run's summary."""
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path} is not a readable summary ({type(error).__name__})") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("config"), dict):
+        raise ValueError(f"{path} is not a run's summary (a JSON object with its config)")
+    return summary
 
 
 @dataclass
@@ -118,7 +126,12 @@ def read_runs(part_dir: Path) -> list[Run]:
     single = [part_dir / "summary.json"] if (part_dir / "summary.json").exists() else []
     for summary_path in single + sorted(part_dir.glob("*/summary.json")):
         summary = read_summary(summary_path)
-        runs.append(Run(summary["config"], summary, read_curves(summary_path.parent / "curves.csv")))
+        try:
+            curves = read_curves(summary_path.parent / "curves.csv")
+        except (OSError, UnicodeDecodeError) as error:
+            raise ValueError(f"{summary_path.parent / 'curves.csv'}: cannot read it "
+                             f"({getattr(error, 'strerror', None) or type(error).__name__})") from None
+        runs.append(Run(summary["config"], summary, curves))
     return runs
 
 
@@ -190,17 +203,20 @@ def draw(groups: list[Group], title: str, path: Path) -> None:
     axes[1].legend(fontsize=7)
     figure.suptitle(title)
     figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=90)
+    with atomic_writer(path) as file:
+        figure.savefig(file, dpi=90, format="png")
     plt.close(figure)
 
 
 def _band(group: Group, key: str):
-    """Epochs every seed reached (a diverged seed ends its band early: the rest carry on)."""
+    """Epochs every seed reached (a diverged seed ends its band early: the rest carry on); epoch 0
+    (the untrained network, which runs written before it was logged lack) where every seed has it."""
     by_epoch: dict[int, list[float]] = {}
+    untrained = all(run.curves["epoch"][:1] == [0] for run in group.runs)
     for run in group.runs:
         for epoch, value in zip(run.curves["epoch"], run.curves[key]):
-            by_epoch.setdefault(int(epoch), []).append(value)
+            if epoch or untrained:
+                by_epoch.setdefault(int(epoch), []).append(value)
     epochs = sorted(by_epoch)
     return (epochs, [min(by_epoch[e]) for e in epochs], [statistics.fmean(by_epoch[e]) for e in epochs],
             [max(by_epoch[e]) for e in epochs])
@@ -449,11 +465,21 @@ def main(argv=None) -> int:
         if not runs_dir.is_dir():
             print(f"report: error: {runs_dir} is not a folder of study runs", file=sys.stderr)
             return 2
-    text = build(args.runs_dirs, args.out, [path.read_text() for path in args.include])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    temporary = args.out.with_suffix(".tmp")
-    temporary.write_text(text + "\n")
-    temporary.replace(args.out)
+    try:
+        included = [path.read_text() for path in args.include]
+    except (OSError, UnicodeDecodeError) as error:
+        print(f"report: error: cannot read --include: {getattr(error, 'strerror', None) or error}", file=sys.stderr)
+        return 2
+    try:
+        text = build(args.runs_dirs, args.out, included)
+        with atomic_writer(args.out) as file:
+            file.write((text + "\n").encode())
+    except ValueError as error:
+        print(f"report: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"report: error: cannot write {args.out} (or its pictures): {error.strerror or error}", file=sys.stderr)
+        return 2
     print(f"wrote {args.out}")
     return 0
 
