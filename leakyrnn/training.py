@@ -259,8 +259,8 @@ class CurveFile:
         if resume_epoch is not None and path.exists():
             rows = [row for row in curve_rows(path) if int(row[0]) <= resume_epoch]
         if expected_rows is not None and len(rows) != expected_rows:
-            raise CheckpointError(f"{path} holds {len(rows)} rows up to epoch {resume_epoch}, but its checkpoint "
-                                  f"was written after {expected_rows}: the file was cut short or edited; "
+            raise CheckpointError(f"{path} holds {len(rows)} of the {expected_rows} rows its checkpoint (epoch "
+                                  f"{resume_epoch}) was written after: the file was cut short or edited; "
                                   f"restore it, or train the run again in a new folder")
         text = io.StringIO()
         csv.writer(text).writerows([self.header, *rows])

@@ -82,3 +82,31 @@ def test_bad_input_is_refused(tmp_path):
         walking_data(**TINY, integrator="heun", cache_dir=tmp_path)
     with pytest.raises(ValueError, match="targets must be one of angles, compensated"):
         walking_data(**TINY, targets="torques", cache_dir=tmp_path)
+
+
+@pytest.mark.parametrize("spoil, problem", [
+    (lambda path: path.write_bytes(path.read_bytes()[:100]), "is unreadable (BadZipFile)"),
+    (lambda path: path.write_bytes(b""), "is unreadable (EOFError)"),
+    (lambda path: np.savez(path.open("wb"), other=np.zeros(3)), "is unreadable (KeyError)"),
+    (lambda path: np.savez(path.open("wb"), angles=np.zeros((2, 3, 4))),
+     "holds float64 angles of shape (2, 3, 4), not float64 of shape (5, 3, 4)"),
+    (lambda path: np.savez(path.open("wb"), angles=np.zeros((5, 3, 4), dtype=np.int64)),
+     "holds int64 angles of shape (5, 3, 4), not float64 of shape (5, 3, 4)"),
+    (lambda path: np.savez(path.open("wb"), angles=np.full((5, 3, 4), np.nan)),
+     "holds 60 angles that are NaN or infinite"),
+])
+def test_a_bad_cache_file_is_named_and_recorded_again(tmp_path, capsys, spoil, problem):
+    good = walking_data(**TINY, cache_dir=tmp_path)
+    (path,) = tmp_path.glob("*.npz")
+    spoil(path)
+    again = walking_data(**TINY, cache_dir=tmp_path)
+    assert capsys.readouterr().err == f"biped.data: the data cache {path} {problem}; recording the data again\n"
+    assert torch.equal(again.train_angles, good.train_angles) and torch.equal(again.test_angles, good.test_angles)
+    walking_data(**TINY, cache_dir=tmp_path)  # the file was replaced: read silently now
+    assert capsys.readouterr().err == ""
+
+
+def test_an_empty_cache_variable_means_the_default_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("LEAKYRNN_CACHE", "")
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert data.default_cache_dir() == tmp_path / ".cache" / "leakyrnn"
