@@ -306,6 +306,12 @@ def read_curves(path: Path) -> dict[str, list[float]]:
     return {key: [float(row[column]) for row in rows] for column, key in enumerate(CurveFile.header)}
 
 
+def check_run_folder(logdir: Path) -> None:
+    """Refuse a run folder that is, or whose files are, symbolic links (writes would follow them)."""
+    refuse_links(logdir.parent, [logdir.name])
+    refuse_links(logdir, RUN_FILES)
+
+
 class Run:
     """One network of a population: its settings, optimizer, dropout, files and best results."""
 
@@ -324,11 +330,10 @@ class Run:
         self.final_errors: dict[str, float] = {}  # "train", "test" (and "test_upper_half", … for groups)
         self.curves, self.curve_rows, self.population_size = None, None, None  # the last two: as checkpointed
         self.logdir.mkdir(parents=True, exist_ok=True)
-        refuse_links(self.logdir.parent, [self.logdir.name])
+        check_run_folder(self.logdir)
         self.lock = FolderLock(self.logdir)  # held until finish (or the process ends)
         checkpoint = self.logdir / "checkpoint.pt"
         try:
-            refuse_links(self.logdir, RUN_FILES)
             remove_stale_temporaries(checkpoint)
             if resume:
                 self._load(config)
@@ -666,6 +671,8 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
     task = task.to(config.device, getattr(torch, config.dtype))
     figures = {}  # the runs' outputs figures, drawn one after another
     resumes = resume if isinstance(resume, list) else [resume] * len(configs)
+    for logdir in logdirs:  # before any run writes a file
+        check_run_folder(Path(logdir))
     runs = []
     try:
         for run_config, logdir, resumed in zip(configs, logdirs, resumes, strict=True):

@@ -6,7 +6,10 @@ import contextlib
 import io
 import json
 import math
+import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -60,6 +63,8 @@ TRAIN_CASES = [
     (["--task", "biped", "--seconds", "1e9"], "more than this machine's"),
     (["--lr", "0.1,0.3,0.1"], "--lr lists 0.1 more than once; each value makes one run, give each once"),
     (["--lr", "1,1.0"], "--lr lists 1 more than once"),
+    (["--dropout", "random:0.5,random:.5,random:5e-1"],
+     "--dropout lists random:.5, random:0.5, random:5e-1 more than once"),
     (["--logdir", "x" * 300], "--logdir: the name xxxxxxxxxxxxxxxx… is 300 bytes long"),
     (["--logdir", "/proc/leakyrnn-run"], "cannot write /proc/leakyrnn-run"),
     (["--logdir", "/sys/leakyrnn-run"], "cannot write /sys/leakyrnn-run"),
@@ -248,6 +253,172 @@ def test_a_walker_that_cannot_walk_reports_a_fall_without_nan():
     assert torch.isfinite(result.angles).all() and torch.isfinite(result.speed).all()
 
 
+def test_curves_csv_that_is_a_folder_gives_one_line(tmp_path, capsys):
+    """A folder (without a checkpoint) whose curves.csv is a directory: --resume refuses it in one line."""
+    (tmp_path / "run" / "curves.csv").mkdir(parents=True)
+    status, err = run_tool(train, ["--epochs", "2", "--logdir", str(tmp_path / "run"), "--resume", "--no-progress"],
+                           capsys)
+    assert one_line(status, err, f"--resume: {tmp_path / 'run'} holds no run to continue (no checkpoint.pt) but "
+                                 f"holds curves.csv, which a new run would overwrite"), err
+
+
+# Cases on folders and files: (what, setup run in an empty folder, train.py flags, exit status, the line
+# train.py ends with, environment).  A refusal (status 2) leaves every file as it was.
+TINY = ["--epochs", "4", "--eval-every", "2", "--checkpoint-every", "2", "--hidden", "6", "--plot-every", "0",
+        "--no-progress"]
+GRID = ["--lr", "0.1,0.3"]
+
+
+def quietly(argv):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        return train.main(argv)
+
+
+def made(*flags, logdir="d"):
+    def setup():
+        assert quietly([*TINY, *flags, "--logdir", logdir]) == 0
+    return setup
+
+
+def then(first, second):
+    def setup():
+        first()
+        second()
+    return setup
+
+
+def foreign_files():
+    Path("d").mkdir()
+    Path("d/summary.json").write_text('{"my": 1}\n')
+    Path("d/curves.csv").write_text("data\n")
+
+
+def without_checkpoints():
+    for path in Path("G").glob("*/checkpoint.pt"):
+        path.unlink()
+
+
+def cut_curves():
+    text = Path("d/curves.csv").read_text()
+    Path("d/curves.csv").write_text(text[:len(text) // 2])
+
+
+def edited_curves():
+    lines = Path("d/curves.csv").read_text().splitlines(keepends=True)
+    Path("d/curves.csv").write_text("".join([*lines[:2], "1x,2,3\r\n", *lines[2:]]))
+
+
+def linked(name):
+    def setup():
+        Path("victim.txt").write_text("not the run's\n")
+        target = Path("d") / name
+        if target.exists():
+            target.unlink()
+        target.symlink_to(Path("victim.txt").absolute())
+    return setup
+
+
+def linked_run_folder():
+    shutil.move("G/gd_lr0.3_sigmoid_h6_seed0", "elsewhere")
+    Path("G/gd_lr0.3_sigmoid_h6_seed0").symlink_to(Path("elsewhere").absolute())
+
+
+def wrong_best_model():
+    checkpoint = torch.load("d/checkpoint.pt", weights_only=True)
+    checkpoint["best_model"]["W"] = torch.zeros(3, 3, dtype=torch.float64)
+    torch.save(checkpoint, "d/checkpoint.pt")
+
+
+def spoilt_cache():
+    from biped.data import walking_data
+
+    walking_data(seconds=0.3, cache_dir="cache")
+    (path,) = Path("cache").glob("*.npz")
+    path.write_bytes(path.read_bytes()[:200])
+
+
+BIPED = ["--task", "biped", "--seconds", "0.3", "--epochs", "2", "--plot-every", "0", "--no-progress"]
+FOLDER_CASES = [
+    ("--resume on a folder of results without checkpoint.pt", foreign_files,
+     [*TINY, "--epochs", "10", "--logdir", "d", "--resume"], 2,
+     "--resume: d holds no run to continue (no checkpoint.pt) but holds curves.csv, summary.json, which a new "
+     "run would overwrite; move them away or choose another --logdir", {}),
+    ("--resume of a finished grid whose checkpoints were deleted", then(made(*GRID, logdir="G"), without_checkpoints),
+     [*TINY, "--epochs", "20", *GRID, "--logdir", "G", "--resume"], 2,
+     "--resume: G/gd_lr0.1_sigmoid_h6_seed0 holds no run to continue (no checkpoint.pt) but holds curves.csv", {}),
+    ("--resume with curves.csv cut mid-row", then(made(), cut_curves), [*TINY, "--logdir", "d", "--resume"], 2,
+     "d/curves.csv holds 1 of the 3 rows its checkpoint (epoch 4) was written after: the file was cut short or "
+     "edited; restore it, or train the run again in a new folder", {}),
+    ("--resume with a torn row inside curves.csv", then(made(), edited_curves), [*TINY, "--logdir", "d", "--resume"],
+     2, "d/curves.csv line 3 is not a row of epoch, training and test error ('1x,2,3'): the file is torn or edited",
+     {}),
+    ("--resume with curves.csv a symbolic link", then(made(), linked("curves.csv")),
+     [*TINY, "--logdir", "d", "--resume"], 2,
+     "d/curves.csv is a symbolic link; a run's files must be regular files (remove the link, or choose another "
+     "folder)", {}),
+    ("--resume with summary.json a symbolic link", then(made(), linked("summary.json")),
+     [*TINY, "--logdir", "d", "--resume"], 2, "d/summary.json is a symbolic link", {}),
+    ("--resume with train.lock a symbolic link", then(made(), linked("train.lock")),
+     [*TINY, "--logdir", "d", "--resume"], 2, "d/train.lock is a symbolic link", {}),
+    ("--resume of a grid with a run folder a symbolic link", then(made(*GRID, logdir="G"), linked_run_folder),
+     [*TINY, *GRID, "--logdir", "G", "--resume"], 2, "G/gd_lr0.3_sigmoid_h6_seed0 is a symbolic link", {}),
+    ("--resume of a grid without its LIST flags", made(*GRID, logdir="G"), [*TINY, "--logdir", "G", "--resume"], 2,
+     "--resume: G is a grid's folder (its runs: gd_lr0.1_sigmoid_h6_seed0, gd_lr0.3_sigmoid_h6_seed0); resume it "
+     "with the LIST flags that made it", {}),
+    ("--resume of a grid with other LIST values", made(*GRID, logdir="G"),
+     [*TINY, "--lr", "0.1,1", "--logdir", "G", "--resume"], 2,
+     "--resume: G holds runs this grid does not (gd_lr0.3_sigmoid_h6_seed0); resume it with the LIST flags that "
+     "made it", {}),
+    ("--resume of a single run with LIST flags", made(), [*TINY, *GRID, "--logdir", "d", "--resume"], 2,
+     "--resume: d holds a single run (checkpoint.pt), not a grid; resume it without LIST flags of several values",
+     {}),
+    ("--resume with a wrong-shaped best_model", then(made(), wrong_best_model), [*TINY, "--logdir", "d", "--resume"],
+     2, "does not fit this run (ValueError: its best_model's W is (3, 3) torch.float64, the network's (11, 11) "
+        "torch.float64)", {}),
+    ("a single run under torchrun", lambda: None, [*TINY, "--logdir", "d"], 2,
+     "torchrun splits a grid's runs among its ranks; a single run trains in one process: run it without torchrun",
+     {"WORLD_SIZE": "2", "RANK": "0"}),
+    ("a run too short for the divergence rule", lambda: None,
+     [*TINY, "--epochs", "60", "--lr", "10", "--divergence-window", "200", "--logdir", "d"], 0,
+     "train.py: d ends above its untrained error after 60 epochs; the divergence rule needs 100 (half of "
+     "--divergence-window 200) to judge it", {}),
+    ("a cut biped data cache", spoilt_cache, [*BIPED, "--logdir", "d"], 0,
+     "is unreadable (BadZipFile); recording the data again", {"LEAKYRNN_CACHE": "cache"}),
+]
+
+
+def run_case(setup, argv, env):
+    """Set the case up in the current folder, run train.py; (status, stderr, stdout, files before, after)."""
+    saved = {name: os.environ.get(name) for name in env}
+    os.environ.update(env)
+    try:
+        setup()
+        before = {path: path.read_bytes() for path in Path().rglob("*") if path.is_file()}
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = train.main(argv)
+            except SystemExit as exit_:
+                status = exit_.code
+        after = {path: path.read_bytes() for path in Path().rglob("*") if path.is_file()}
+    finally:
+        for name, value in saved.items():
+            os.environ.pop(name, None) if value is None else os.environ.update({name: value})
+    return status, err.getvalue(), out.getvalue(), before, after
+
+
+@pytest.mark.parametrize("what, setup, argv, status, message, env", FOLDER_CASES, ids=[c[0] for c in FOLDER_CASES])
+def test_folder_cases(what, setup, argv, status, message, env, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    got, err, _, before, after = run_case(setup, argv, env)
+    assert "Traceback" not in err and got == status, err
+    if status == 2:
+        assert one_line(got, err, message), err
+        assert after == before, "a refused command changed a file"
+    else:
+        assert message in err, err
+
+
 if __name__ == "__main__":  # the table of the closing note
     print("| input | message |\n|---|---|")
     for tool, cases, extra in ((train, TRAIN_CASES, ["--no-progress"]), (walk, WALK_CASES, ["--no-progress"])):
@@ -264,12 +435,11 @@ if __name__ == "__main__":  # the table of the closing note
             call()
         except (ValueError, TypeError) as raised:
             print(f"| library: {type(raised).__name__} | {raised} |")
-
-
-def test_curves_csv_that_is_a_folder_gives_one_line(tmp_path, capsys):
-    """A folder (without a checkpoint) whose curves.csv is a directory: --resume refuses it in one line."""
-    (tmp_path / "run" / "curves.csv").mkdir(parents=True)
-    status, err = run_tool(train, ["--epochs", "2", "--logdir", str(tmp_path / "run"), "--resume", "--no-progress"],
-                           capsys)
-    assert one_line(status, err, f"--resume: {tmp_path / 'run'} holds no run to continue (no checkpoint.pt) but "
-                                 f"holds curves.csv, which a new run would overwrite"), err
+    home = os.getcwd()
+    for what, setup, argv, _, _, env in FOLDER_CASES:
+        with tempfile.TemporaryDirectory() as folder:
+            os.chdir(folder)
+            _, err, _, _, _ = run_case(setup, argv, env)
+            os.chdir(home)
+        variables = "".join(f"{name}={value} " for name, value in env.items())
+        print(f"| {what}: `{variables}train.py {' '.join(argv)}` | {err.strip().splitlines()[-1]} |")
