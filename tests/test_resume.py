@@ -290,3 +290,127 @@ def test_a_malicious_checkpoint_runs_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "is corrupt or not a leakyrnn checkpoint (UnpicklingError)" in err and len(err.strip().splitlines()) == 1
     assert not marker.exists()
+
+
+def same_results(got: Path, expected: Path) -> None:
+    """Two runs' checkpoints (weights, optimizer state, best weights), curves and summaries agree
+    bitwise (wall times aside)."""
+    a, b = (torch.load(folder / "checkpoint.pt", weights_only=True) for folder in (got, expected))
+    assert a["epoch"] == b["epoch"] and a["best"] == b["best"] and a["diverged"] == b["diverged"], got
+    for name in ("model", "best_model"):
+        for key in b[name]:
+            assert torch.equal(a[name][key], b[name][key]), f"{got}: {name}.{key} differs"
+    for index, state in b["optimizer"]["state"].items():
+        for key, value in state.items():
+            assert torch.equal(a["optimizer"]["state"][index][key], value), f"{got}: optimizer {key} differs"
+    assert (got / "curves.csv").read_bytes() == (expected / "curves.csv").read_bytes(), got
+    timeless = [{k: v for k, v in json.loads((folder / "summary.json").read_text()).items()
+                 if k not in ("wall_time_s", "seconds_per_epoch")} for folder in (got, expected)]
+    assert timeless[0] == timeless[1], got
+
+
+POPULATION = ["--epochs", "200", "--lr", "0.3,10", "--divergence-window", "40", "--checkpoint-every", "20",
+              "--eval-every", "10", "--hidden", "8", "--plot-every", "0", "--no-progress"]
+
+
+def test_a_resumed_population_never_ends_a_healthy_run_early(tmp_path, monkeypatch, capsys):
+    """lr = 10 diverges at epoch 50 (rule 3), after its checkpoint at 40; the interrupt at 121 leaves lr = 0.3's at
+    120.  The resume retrains lr = 10 from 40 alone, and lr = 0.3 goes on from 120 to the end (it ended at 120)."""
+    interrupted, whole = tmp_path / "interrupted", tmp_path / "whole"
+    interrupt_at(monkeypatch, 121)
+    assert main([*POPULATION, "--logdir", str(interrupted)], capsys)[0] == 130
+    for _ in range(2):  # a resume of the finished grid changes nothing
+        status, _ = main([*POPULATION, "--logdir", str(interrupted), "--resume"], capsys)
+        assert status == 0
+    assert main([*POPULATION, "--logdir", str(whole)], capsys)[0] == 0
+    names = ("gd_lr0.3_sigmoid_h8_divergence-window40_seed0", "gd_lr10_sigmoid_h8_divergence-window40_seed0")
+    assert sorted(path.name for path in whole.iterdir() if path.is_dir()) == list(names)
+    for name in names:
+        same_results(interrupted / name, whole / name)
+    healthy, diverged = (json.loads((interrupted / name / "summary.json").read_text()) for name in names)
+    assert (healthy["epochs_run"], healthy["diverged"]) == (200, False)
+    assert (diverged["epochs_run"], diverged["verdict"]) == (50, "diverged")
+
+
+def test_ctrl_c_after_the_runs_finish_prints_the_resume_line(tmp_path, monkeypatch, capsys):
+    """An interrupt while the grid's report is written: the resume line, then the resume writes the report."""
+    grid = tmp_path / "grid"
+    flags = [*QUICK, "--lr", "0.1,0.3", "--logdir", str(grid)]
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_py, "write_report", interrupted)
+    status, err = main(flags, capsys)
+    assert status == 130 and err == f"train.py: interrupted; resume with: {train_py.resume_command(flags, grid)}\n"
+    assert not (grid / "table.md").exists()
+    monkeypatch.undo()
+    assert main([*flags, "--resume"], capsys)[0] == 0
+    assert (grid / "table.md").exists() and (grid / "comparison.png").exists()
+    whole = tmp_path / "whole"
+    assert main([*QUICK, "--lr", "0.1,0.3", "--logdir", str(whole)], capsys)[0] == 0
+    assert (grid / "table.md").read_text() == (whole / "table.md").read_text()
+
+
+def test_ctrl_c_inside_a_runs_final_write_resumes(tmp_path, monkeypatch, capsys):
+    logdir = tmp_path / "run"
+    write_json = training.write_json
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training, "write_json", interrupted)
+    status, err = main([*QUICK, "--logdir", str(logdir)], capsys)
+    assert status == 130 and err.startswith("train.py: interrupted; resume with: python train.py"), err
+    monkeypatch.setattr(training, "write_json", write_json)
+    assert main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)[0] == 0
+    whole = tmp_path / "whole"
+    assert main([*QUICK, "--logdir", str(whole)], capsys)[0] == 0
+    same_results(logdir, whole)
+
+
+def test_sigterm_stops_with_the_resume_line_and_143(tmp_path):
+    logdir = tmp_path / "run"
+    victim = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *QUICK, "--epochs", "100000",
+                               "--checkpoint-every", "10", "--logdir", str(logdir)], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while checkpoint_epoch(logdir / "checkpoint.pt") < 10 and victim.poll() is None:
+        assert time.monotonic() < deadline, "no checkpoint within 2 minutes"
+        time.sleep(0.05)
+    victim.send_signal(signal.SIGTERM)
+    assert victim.wait(timeout=60) == 143
+    err = victim.stderr.read()
+    assert err.startswith("train.py: interrupted at epoch") and f"--logdir {logdir} --resume" in err, err
+
+
+def test_a_finished_run_keeps_its_population_size(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    flags = [*QUICK, "--epochs", "20", "--lr", "0.1,0.3", "--logdir", str(grid)]
+    assert main(flags, capsys)[0] == 0
+    assert main([*flags, "--resume", "--population", "1"], capsys)[0] == 0
+    for summary in grid.glob("*/summary.json"):
+        assert json.loads(summary.read_text())["population_size"] == 2
+
+
+def test_a_new_run_never_overwrites_results(tmp_path):
+    (tmp_path / "summary.json").write_text('{"my": 1}\n')
+    with pytest.raises(training.CheckpointError, match="holds summary.json but no checkpoint.pt"):
+        training.fit(train_py.TrainConfig.for_task(epochs=2), train_py.figure8_task(), tmp_path, progress=False)
+    assert (tmp_path / "summary.json").read_text() == '{"my": 1}\n'
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["summary.json", "train.lock"]
+
+
+def test_a_short_run_is_marked_too_short_to_judge(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    status, err = main(["--epochs", "60", "--lr", "0.3,10", "--divergence-window", "200", "--hidden", "8",
+                        "--plot-every", "0", "--no-progress", "--logdir", str(grid)], capsys)
+    assert status == 0
+    assert err == ("train.py: gd_lr10_sigmoid_h8_divergence-window200_seed0 ends above its untrained error after 60 epochs; the divergence "
+                   "rule needs 100 (half of --divergence-window 200) to judge it\n")
+    table = (grid / "table.md").read_text()
+    row = next(line for line in table.splitlines() if line.startswith("| lr=10 |"))
+    assert row.count("?") == 4 and "`?`: the run ends above its untrained error" in table
+    verdicts = {path.parent.name: json.loads(path.read_text())["verdict"] for path in grid.glob("*/summary.json")}
+    assert verdicts == {"gd_lr10_sigmoid_h8_divergence-window200_seed0": "too short to judge",
+                        "gd_lr0.3_sigmoid_h8_divergence-window200_seed0": "not diverged"}
