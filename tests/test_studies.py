@@ -108,3 +108,33 @@ def test_the_chapter_4_default_is_five_seconds_of_walking_and_ten_stays_a_flag()
     assert "seconds" not in train.run_name(config)
     config, _ = train.base_config(train.parse_args(["--task", "biped", "--seconds", "10"]))
     assert config.seconds == 10.0 and "seconds10" in train.run_name(config)
+
+
+def test_an_interrupted_study_resumes_with_the_line_it_prints(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in the second part (baseline): the study's own resume line; it continues baseline and
+    keeps the finished part, ending as an uninterrupted study."""
+    from leakyrnn import training
+
+    flags = ["--study", "fig3.6", "--epochs", "4", "--seed", "0", "--eval-every", "2", "--plot-every", "0",
+             "--no-progress"]
+    logdir = tmp_path / "fig3.6"
+    check = training.Run.check_divergence
+
+    def checking(self, loss, epoch):
+        if self.config.optimizer == "gd" and epoch == 2:
+            raise KeyboardInterrupt
+        return check(self, loss, epoch)
+
+    monkeypatch.setattr(training.Run, "check_divergence", checking)
+    assert train.main([*flags, "--logdir", str(logdir)]) == 130
+    resume = capsys.readouterr().err.strip().splitlines()[-1]
+    assert resume == (f"train.py: the whole study resumes with: python train.py --study fig3.6 {' '.join(flags[2:])} "
+                      f"--logdir {logdir} --resume")
+    monkeypatch.undo()
+    assert train.main(resume.partition("python train.py ")[2].split()) == 0
+    whole = tmp_path / "whole"
+    assert train.main([*flags, "--logdir", str(whole)]) == 0
+    for part in ("baseline", "dbd"):
+        for got in sorted((logdir / part).glob("**/curves.csv")):
+            assert got.read_bytes() == (whole / got.relative_to(logdir)).read_bytes(), got
+    assert len(list((logdir / "dbd").glob("*/summary.json"))) == 4 and (logdir / "baseline" / "summary.json").exists()
