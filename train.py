@@ -3,9 +3,15 @@
     python train.py --help          # the same as leakyrnn-train --help (leakyrnn/commands/train.py)
 """
 
+import signal
 import sys
 
-from leakyrnn.commands.train import main
-
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        from leakyrnn.commands.train import main
+    except KeyboardInterrupt:  # Ctrl-C while the libraries load
+        print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
+        sys.exit(130)
+    status = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the work is done: a late Ctrl-C changes nothing
+    sys.exit(status)

@@ -332,9 +332,9 @@ class Run:
         self.logdir.mkdir(parents=True, exist_ok=True)
         check_run_folder(self.logdir)
         self.lock = FolderLock(self.logdir)  # held until finish (or the process ends)
-        checkpoint = self.logdir / "checkpoint.pt"
         try:
-            remove_stale_temporaries(checkpoint)
+            for name in RUN_FILES[:3]:
+                remove_stale_temporaries(self.logdir / name)
             if resume:
                 self._load(config)
             else:
