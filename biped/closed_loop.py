@@ -118,6 +118,8 @@ def load_network(path) -> LeakyRNN:
         network = LeakyRNN(2, hidden, 4, dt=config["dt"], activation=config["activation"],
                            tau_min=config.get("tau_min", 0.05), dtype=getattr(torch, config.get("dtype", "float64")))
         network.load_state_dict(weights)
+        if not all(torch.isfinite(value).all() for value in network.state_dict().values()):
+            raise ValueError("its W or tau holds NaN or infinite numbers")
     except (RuntimeError, ValueError, TypeError, AttributeError, KeyError) as error:
         detail = (str(error).strip().splitlines() or [""])[0][:160]
         raise CheckpointError(f"checkpoint {path} does not hold a 2-{hidden}-4 walking network "
@@ -214,4 +216,9 @@ def drive_with_network(network, u0: Union[Sequence[float], torch.Tensor], second
     progress)."""
     u0 = sim.check_u0(u0)
     reference = network_reference(network, u0, seconds)
+    bad = ~torch.isfinite(reference).all(dim=2)  # (T, B)
+    if bad.any():
+        step, walker = (int(index) for index in bad.nonzero()[0])
+        raise ValueError(f"the network's angles at u0 = {u0[walker].item():g} are not finite from t = "
+                         f"{step * network.dt:g} s: its weights are too large to drive a walker")
     return track_reference(reference, 1.0 / network.dt, seconds, u0=u0, **options)

@@ -27,7 +27,7 @@ from leakyrnn.cli import OneLineParser, choice, listing, number  # noqa: E402
 
 from . import closed_loop  # noqa: E402
 from .body import BodyParams  # noqa: E402
-from .simulate import simulate_walkers  # noqa: E402
+from .simulate import out_of_bounds, simulate_walkers  # noqa: E402
 
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
 PUSH_TIME = 3.0
@@ -49,8 +49,9 @@ def run_scenarios(network, u0, pd_laws, seconds: float, scenarios=SCENARIOS) -> 
             walks[f"network, {law}"] = closed_loop.drive_with_network(network, u0, seconds, pd_law=law, body=body,
                                                                       pushes=pushes)
         for controller, walk in walks.items():
-            for b, u in enumerate(u0):
-                rows.append({"scenario": label, "controller": controller, "u0": u, "fell": bool(walk.fell[b]),
+            for b, (u, failure) in enumerate(zip(u0, out_of_bounds(walk))):  # a failed simulation counts as a fall
+                rows.append({"scenario": label, "controller": controller, "u0": u,
+                             "fell": bool(walk.fell[b]) or failure is not None,
                              "distance": walk.distance[b].item(), "speed": walk.speed[b].item()})
         print(f"  {label}: done", file=sys.stderr, flush=True)
     return rows
@@ -114,7 +115,11 @@ def main(argv=None) -> int:
     except (CheckpointError, OSError) as error:
         print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
         return 2
-    rows = run_scenarios(network, args.u0, args.pd_law, args.seconds)
+    try:
+        rows = run_scenarios(network, args.u0, args.pd_law, args.seconds)
+    except ValueError as error:  # a network whose angles are not finite
+        print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
+        return 2
     with atomic_writer(args.out / "robustness.json") as file:
         file.write(json.dumps({"checkpoint": str(args.checkpoint), "seconds": args.seconds, "rows": rows},
                               indent=1).encode())

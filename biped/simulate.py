@@ -30,6 +30,28 @@ BACKENDS = ("auto", "numba", "torch")
 CHUNK_STEPS = 1000
 
 
+DRIFT_LIMIT = 0.01  # m of constraint drift: 10x docs/biped.md's 1 mm requirement
+SPEED_LIMIT = 20.0  # m/s: beyond a sprinter's, for a 70 kg body walking from standing
+
+
+def out_of_bounds(result) -> list:
+    """Per walker, why its simulation left physical bounds (non-finite distance or speed, constraint
+    drift above DRIFT_LIMIT, speed above SPEED_LIMIT), or None: such a walk is a failed simulation,
+    not a distance walked."""
+    reasons = []
+    for distance, speed, drift in zip(result.distance.tolist(), result.speed.tolist(),
+                                      result.max_constraint_drift.tolist()):
+        if not (math.isfinite(distance) and math.isfinite(speed) and math.isfinite(drift)):
+            reasons.append("its state is not finite")
+        elif drift > DRIFT_LIMIT:
+            reasons.append(f"constraint drift {drift:.3g} m, over {DRIFT_LIMIT:g} m")
+        elif abs(speed) > SPEED_LIMIT:
+            reasons.append(f"speed {speed:.3g} m/s, over {SPEED_LIMIT:g} m/s")
+        else:
+            reasons.append(None)
+    return reasons
+
+
 @dataclass
 class WalkResult:
     """What ``simulate_walkers`` recorded. Time-major: T recorded samples, B walkers.

@@ -40,6 +40,24 @@ def atomic_writer(path: str | os.PathLike):
         raise
 
 
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike):
+    """A temporary file name beside ``path``, ending as ``path`` does (for writers that pick the format
+    by it, such as matplotlib's); the file written there replaces ``path`` only when complete."""
+    path = Path(path)
+    handle, temporary = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp" + path.suffix, dir=path.parent)
+    os.close(handle)
+    try:
+        yield Path(temporary)
+        with open(temporary, "rb") as file:
+            os.fsync(file.fileno())
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
 def save_atomically(payload, path: str | os.PathLike) -> None:
     """``torch.save`` ``payload`` to ``path`` through a temporary file and a rename.
 

@@ -387,8 +387,62 @@ FOLDER_CASES = [
 ]
 
 
-def run_case(setup, argv, env):
-    """Set the case up in the current folder, run train.py; (status, stderr, stdout, files before, after)."""
+def doctored(name, change):
+    def setup():
+        network = torch.load(walk.BUNDLED_NETWORK, weights_only=True)
+        network["best_model"] = {key: change(key, value) for key, value in network["best_model"].items()}
+        torch.save(network, name)
+    return setup
+
+
+HELD = []  # locks the cases hold, as another process would
+
+
+def walk_in_progress():
+    from leakyrnn.checkpoint import FolderLock
+
+    Path("w").mkdir()
+    HELD.append(FolderLock("w"))
+
+
+WALK = ["--seconds", "0.5", "--no-progress", "--out", "w"]
+WALK_FOLDER_CASES = [
+    ("a network with NaN in W", doctored("nan.pt", lambda key, value: value * math.nan if key == "W" else value),
+     ["--checkpoint", "nan.pt", *WALK], 2,
+     "checkpoint nan.pt does not hold a 2-10-4 walking network (ValueError: its W or tau holds NaN or infinite "
+     "numbers)", {}),
+    ("a network with inf in tau", doctored("inf.pt", lambda key, value: value * math.inf if key == "tau" else value),
+     ["--checkpoint", "inf.pt", *WALK], 2, "(ValueError: its W or tau holds NaN or infinite numbers)", {}),
+    ("a network with W x 1e6", doctored("big.pt", lambda key, value: value * 1e6 if key == "W" else value),
+     ["--checkpoint", "big.pt", *WALK, "--seconds", "1"], 2,
+     "the network's angles at u0 = 5 are not finite from t = 0.59 s: its weights are too large to drive a walker",
+     {}),
+    ("a network with W x 30", doctored("x30.pt", lambda key, value: value * 30 if key == "W" else value),
+     ["--checkpoint", "x30.pt", *WALK, "--seconds", "2"], 0,
+     "u0 = 5: FAILED, the simulation left physical bounds (constraint drift", {}),
+    ("a ground too stiff to simulate", lambda: None, ["--controller", "cpg", "--ground-stiffness", "1e12", *WALK,
+                                                     "--seconds", "2"], 0,
+     "u0 = 5: FAILED, the simulation left physical bounds (constraint drift", {}),
+    ("an --out another walk is writing", walk_in_progress, ["--controller", "cpg", *WALK], 0, "results in w-2/", {}),
+]
+
+
+def test_two_walks_that_chose_one_out_at_once(tmp_path):
+    """Both saw the folder empty: the second to lock it is refused, and so is one that locks it after
+    the first wrote it."""
+    from leakyrnn.checkpoint import FolderInUse
+
+    first = walk.claim(tmp_path)
+    with pytest.raises(FolderInUse, match=f"{tmp_path} is being written by another process"):
+        walk.claim(tmp_path)
+    (tmp_path / "summary.json").write_text("{}")
+    first.release()
+    with pytest.raises(FolderInUse, match=f"{tmp_path} was written by another walk meanwhile; choose another --out"):
+        walk.claim(tmp_path)
+
+
+def run_case(setup, argv, env, tool=train):
+    """Set the case up in the current folder, run the tool; (status, stderr, stdout, files before, after)."""
     saved = {name: os.environ.get(name) for name in env}
     os.environ.update(env)
     try:
@@ -397,7 +451,7 @@ def run_case(setup, argv, env):
         out, err = io.StringIO(), io.StringIO()
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
-                status = train.main(argv)
+                status = tool.main(argv)
             except SystemExit as exit_:
                 status = exit_.code
         after = {path: path.read_bytes() for path in Path().rglob("*") if path.is_file()}
@@ -407,16 +461,23 @@ def run_case(setup, argv, env):
     return status, err.getvalue(), out.getvalue(), before, after
 
 
-@pytest.mark.parametrize("what, setup, argv, status, message, env", FOLDER_CASES, ids=[c[0] for c in FOLDER_CASES])
-def test_folder_cases(what, setup, argv, status, message, env, tmp_path, monkeypatch):
+CASES = [(train, *case) for case in FOLDER_CASES] + [(walk, *case) for case in WALK_FOLDER_CASES]
+
+
+@pytest.mark.parametrize("tool, what, setup, argv, status, message, env", CASES, ids=[c[1] for c in CASES])
+def test_folder_cases(tool, what, setup, argv, status, message, env, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    got, err, _, before, after = run_case(setup, argv, env)
+    try:
+        got, err, out, before, after = run_case(setup, argv, env, tool)
+    finally:
+        while HELD:
+            HELD.pop().release()
     assert "Traceback" not in err and got == status, err
     if status == 2:
         assert one_line(got, err, message), err
         assert after == before, "a refused command changed a file"
     else:
-        assert message in err, err
+        assert message in err + out, err + out
 
 
 if __name__ == "__main__":  # the table of the closing note
@@ -436,10 +497,11 @@ if __name__ == "__main__":  # the table of the closing note
         except (ValueError, TypeError) as raised:
             print(f"| library: {type(raised).__name__} | {raised} |")
     home = os.getcwd()
-    for what, setup, argv, _, _, env in FOLDER_CASES:
+    for tool, what, setup, argv, status, _, env in CASES:
         with tempfile.TemporaryDirectory() as folder:
             os.chdir(folder)
-            _, err, _, _, _ = run_case(setup, argv, env)
+            _, err, out, _, _ = run_case(setup, argv, env, tool)
             os.chdir(home)
         variables = "".join(f"{name}={value} " for name, value in env.items())
-        print(f"| {what}: `{variables}train.py {' '.join(argv)}` | {err.strip().splitlines()[-1]} |")
+        shown = (err if status == 2 or tool is train else out).strip().splitlines()[-1 if tool is train else 0]
+        print(f"| {what}: `{variables}{Path(tool.__file__).name} {' '.join(argv)}` | {shown} |")

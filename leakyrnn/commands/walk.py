@@ -39,8 +39,8 @@ import biped
 from biped import closed_loop, figures
 from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
-from biped.simulate import simulate_walkers
-from leakyrnn.checkpoint import CheckpointError, write_json
+from biped.simulate import out_of_bounds, simulate_walkers
+from leakyrnn.checkpoint import CheckpointError, FolderInUse, FolderLock, atomic_path, write_json
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number
 from leakyrnn.grid import format_value, shortened
 
@@ -131,8 +131,10 @@ def simulate(args, network):
 def summarise(args, walk, cpg) -> dict:
     """summary.json: the run's settings and each walker's metrics (at the top level for one u0)."""
     walkers = []
-    for b, u0 in enumerate(args.u0):
+    for b, (u0, failure) in enumerate(zip(args.u0, out_of_bounds(walk))):
         entry = {"u0": u0, **{name: getattr(walk, name)[b].item() for name in METRICS}}
+        if failure:  # a failed simulation, not a walk
+            entry.update(fell=True, left_physical_bounds=failure)
         if cpg is not None:
             entry["tracking_error"] = (walk.angles[:, b] - cpg.angles[:, b]).pow(2).mean().sqrt().item()
             entry["reference_tracking_error"] = walk.tracking_error[b].item()
@@ -158,13 +160,16 @@ def draw(args, walk, cpg, out: Path) -> list[str]:
     shown = drawn_walkers(len(args.u0))
     labels = [f"{args.controller}, u0 = {args.u0[b]:g}" for b in shown]
     hip, angles = walk.hip[:, shown], walk.angles[:, shown]
-    figures.plot_postures(hip, angles, RECORD_HZ, labels, out / "postures.png")
-    figures.plot_angles(walk.time, angles, labels, out / "angles.png",
-                        reference=None if cpg is None else walk.reference[:, shown],
-                        cpg=None if cpg is None else cpg.angles[:, shown])
+    with atomic_path(out / "postures.png") as path:
+        figures.plot_postures(hip, angles, RECORD_HZ, labels, path)
+    with atomic_path(out / "angles.png") as path:
+        figures.plot_angles(walk.time, angles, labels, path,
+                            reference=None if cpg is None else walk.reference[:, shown],
+                            cpg=None if cpg is None else cpg.angles[:, shown])
     pictures = ["postures.png", "angles.png"]
     if args.gif:
-        figures.animate(hip, angles, RECORD_HZ, labels, out / "walk.gif")
+        with atomic_path(out / "walk.gif") as path:
+            figures.animate(hip, angles, RECORD_HZ, labels, path)
         pictures.append("walk.gif")
     if len(shown) < len(args.u0):
         print(f"the pictures show {len(shown)} of the {len(args.u0)} walkers: u0 = "
@@ -181,7 +186,8 @@ def main(argv=None) -> int:
         name = shortened(f"{args.controller}_u0{','.join(map(format_value, args.u0))}")
         out = fresh_directory(args.out or Path("runs") / "walk" / name)
         out.mkdir(parents=True, exist_ok=True)
-    except (CheckpointError, RuntimeError) as error:
+        lock = claim(out)
+    except (CheckpointError, RuntimeError, FolderInUse) as error:
         print(f"walk.py: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
@@ -190,18 +196,52 @@ def main(argv=None) -> int:
     try:
         walk, cpg = simulate(args, network)
     except KeyboardInterrupt:
+        give_up(out, lock)
         print(f"walk.py: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
         return 130
-    write_json(summarise(args, walk, cpg), out / "summary.json")
-    pictures = draw(args, walk, cpg, out)
+    except ValueError as error:  # a network whose angles are not finite
+        give_up(out, lock)
+        print(f"walk.py: error: {error}", file=sys.stderr)
+        return 2
+    try:
+        write_json(summarise(args, walk, cpg), out / "summary.json")
+        pictures = draw(args, walk, cpg, out)
+    except KeyboardInterrupt:
+        print(f"walk.py: interrupted while writing; {out} holds only the files that were complete", file=sys.stderr)
+        return 130
+    except OSError as error:
+        print(f"walk.py: error: cannot write {out}: {error.strerror}; it holds only the files that were complete",
+              file=sys.stderr)
+        return 2
+    failures = out_of_bounds(walk)
     for b, u0 in enumerate(args.u0):
+        if failures[b]:
+            print(f"u0 = {u0:g}: FAILED, the simulation left physical bounds ({failures[b]})")
+            continue
         state = "FELL" if walk.fell[b] else "walked"
         print(f"u0 = {u0:g}: {state}, speed {walk.speed[b].item():.3f} m/s over the second half, "
               f"distance {walk.distance[b].item():.2f} m in {args.seconds:g} s"
               + ("" if cpg is None else f" (CPG: {'FELL' if cpg.fell[b] else 'walked'}, "
                                         f"{cpg.speed[b].item():.3f} m/s, {cpg.distance[b].item():.2f} m)"))
+    lock.release()
+    (out / FolderLock.name).unlink(missing_ok=True)
     print(f"results in {out}/: summary.json, {', '.join(pictures)}")
     return 0
+
+
+def claim(out: Path) -> FolderLock:
+    """Lock ``out`` for this walk; refuse it where another walk holds it or has written it meanwhile."""
+    lock = FolderLock(out)
+    if any(path.name != FolderLock.name for path in out.iterdir()):
+        lock.release()
+        raise FolderInUse(f"{out} was written by another walk meanwhile; choose another --out")
+    return lock
+
+
+def give_up(out: Path, lock: FolderLock) -> None:
+    """Unlock ``out`` and leave it as it was found (empty)."""
+    lock.release()
+    (out / FolderLock.name).unlink(missing_ok=True)
 
 
 if __name__ == "__main__":
