@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import math
 import os
@@ -65,8 +66,34 @@ def save_atomically(payload, path: str | os.PathLike) -> None:
     parameters are rows of stacked tensors) is saved as a copy of that part:
     ``torch.save`` would write the whole storage.
     """
+    payload = _compact(payload)
     with atomic_writer(path) as file:
-        torch.save(_compact(payload), file)
+        torch.save({**payload, "digest": digest(payload)}, file)
+
+
+def digest(payload) -> str:
+    """sha256 of ``payload``: its keys, every tensor's dtype, shape and bytes and every other value's
+    repr, in the payload's order; a changed byte inside a tensor's data unpickles fine, and is found
+    by this on load."""
+    hasher = hashlib.sha256()
+
+    def add(value):
+        if isinstance(value, torch.Tensor):
+            data = value.detach().cpu().contiguous().reshape(-1)
+            hasher.update(f"{value.dtype}{tuple(value.shape)}".encode())
+            hasher.update(data.view(torch.uint8).numpy().tobytes())
+        elif isinstance(value, dict):
+            for key, item in value.items():
+                if key != "digest":
+                    hasher.update(repr(key).encode())
+                    add(item)
+        elif isinstance(value, (list, tuple)):
+            for item in value:
+                add(item)
+        else:
+            hasher.update(repr(value).encode())
+    add(payload)
+    return hasher.hexdigest()
 
 
 def append_to(path: str | os.PathLike):
@@ -186,4 +213,7 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
     if kind is not None and payload["config"].get("task") != kind:
         raise CheckpointError(f"checkpoint {path} holds a {payload['config'].get('task')!r} network, "
                               f"but a {kind!r} network is needed")
+    if "digest" in payload and payload["digest"] != digest(payload):  # older checkpoints have none
+        raise CheckpointError(f"checkpoint {path} is corrupt: its tensors do not match the digest they were "
+                              f"saved with")
     return payload

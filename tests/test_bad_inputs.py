@@ -326,7 +326,15 @@ def linked_run_folder():
 def wrong_best_model():
     checkpoint = torch.load("d/checkpoint.pt", weights_only=True)
     checkpoint["best_model"]["W"] = torch.zeros(3, 3, dtype=torch.float64)
+    del checkpoint["digest"]  # made by hand, not by train.py
     torch.save(checkpoint, "d/checkpoint.pt")
+
+
+def changed_byte_in_w():
+    W = torch.load("d/checkpoint.pt", weights_only=True)["model"]["W"]
+    data = Path("d/checkpoint.pt").read_bytes()
+    at = data.index(W.numpy().tobytes()) + 3
+    Path("d/checkpoint.pt").write_bytes(data[:at] + bytes([data[at] ^ 0x10]) + data[at + 1:])
 
 
 def spoilt_cache():
@@ -375,6 +383,9 @@ FOLDER_CASES = [
     ("--resume with a wrong-shaped best_model", then(made(), wrong_best_model), [*TINY, "--logdir", "d", "--resume"],
      2, "does not fit this run (ValueError: its best_model's W is (3, 3) torch.float64, the network's (11, 11) "
         "torch.float64)", {}),
+    ("--resume with a changed byte inside W's data in checkpoint.pt", then(made(), changed_byte_in_w),
+     [*TINY, "--logdir", "d", "--resume"], 2,
+     "checkpoint d/checkpoint.pt is corrupt: its tensors do not match the digest they were saved with", {}),
     ("a single run under torchrun", lambda: None, [*TINY, "--logdir", "d"], 2,
      "torchrun splits a grid's runs among its ranks; a single run trains in one process: run it without torchrun",
      {"WORLD_SIZE": "2", "RANK": "0"}),

@@ -261,6 +261,7 @@ def test_a_doctored_checkpoint_is_refused_in_one_line(tmp_path, capsys):
             (lambda c: c.update(epoch="ten"), "does not fit this run"),
     ):
         doctored = {**original, "config": dict(original["config"]), "model": dict(original["model"])}
+        del doctored["digest"]  # made by hand, not by train.py
         change(doctored)
         torch.save(doctored, logdir / "checkpoint.pt")
         status, err = main([*QUICK, "--epochs", "20", "--logdir", str(logdir), "--resume"], capsys)

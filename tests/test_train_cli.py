@@ -144,7 +144,11 @@ def test_tensorboard_holds_the_curves_and_each_patterns_error(tmp_path):
     last = events.Scalars("error/train")[-1]
     assert last.step == 20 and last.value == pytest.approx(summary["final_train_error"], rel=1e-6)
     pattern = min(tag for tag in tags if tag.startswith("pattern_error/test/"))
-    assert [event.step for event in events.Scalars(pattern)] == [10, 20]
+    assert [event.step for event in events.Scalars(pattern)] == [0, 10, 20]  # 0: the untrained network
+    untrained = events.Scalars("error/train")[0]
+    first_row = (logdir / "curves.csv").read_text().splitlines()[1].split(",")
+    assert untrained.step == 0 and first_row[0] == "0" and untrained.value == pytest.approx(float(first_row[1]))
+    assert [event.step for event in events.Scalars("loss/train_step")] == [10, 20]  # no step at epoch 0
     images = events.Images("outputs/test")  # plotted at the last epoch (plot_every > epochs)
     assert [image.step for image in images] == [20] and (images[0].width, images[0].height) == (1280, 560)
     picture = PIL.Image.open(io.BytesIO(images[0].encoded_image_string))
