@@ -24,29 +24,14 @@ import torch
 
 
 @contextlib.contextmanager
-def atomic_writer(path: str | os.PathLike):
-    """A binary file to write ``path``'s new contents to; it replaces ``path`` only when complete."""
+def atomic_path(path: str | os.PathLike, keep_suffix: bool = False):
+    """A temporary file name beside ``path`` (ending as ``path`` does with ``keep_suffix``, for writers
+    that pick the format by it, such as matplotlib's); the file written there is flushed to disk and
+    replaces ``path`` only when complete."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as file:
-            yield file
-            file.flush()
-            os.fsync(file.fileno())
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike):
-    """A temporary file name beside ``path``, ending as ``path`` does (for writers that pick the format
-    by it, such as matplotlib's); the file written there replaces ``path`` only when complete."""
-    path = Path(path)
-    handle, temporary = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp" + path.suffix, dir=path.parent)
+    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp" + path.suffix * keep_suffix,
+                                         dir=path.parent)
     os.close(handle)
     try:
         yield Path(temporary)
@@ -57,6 +42,13 @@ def atomic_path(path: str | os.PathLike):
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+
+
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike):
+    """A binary file to write ``path``'s new contents to; it replaces ``path`` only when complete."""
+    with atomic_path(path) as temporary, open(temporary, "wb") as file:
+        yield file
 
 
 def save_atomically(payload, path: str | os.PathLike) -> None:

@@ -160,15 +160,15 @@ def draw(args, walk, cpg, out: Path) -> list[str]:
     shown = drawn_walkers(len(args.u0))
     labels = [f"{args.controller}, u0 = {args.u0[b]:g}" for b in shown]
     hip, angles = walk.hip[:, shown], walk.angles[:, shown]
-    with atomic_path(out / "postures.png") as path:
+    with atomic_path(out / "postures.png", keep_suffix=True) as path:
         figures.plot_postures(hip, angles, RECORD_HZ, labels, path)
-    with atomic_path(out / "angles.png") as path:
+    with atomic_path(out / "angles.png", keep_suffix=True) as path:
         figures.plot_angles(walk.time, angles, labels, path,
                             reference=None if cpg is None else walk.reference[:, shown],
                             cpg=None if cpg is None else cpg.angles[:, shown])
     pictures = ["postures.png", "angles.png"]
     if args.gif:
-        with atomic_path(out / "walk.gif") as path:
+        with atomic_path(out / "walk.gif", keep_suffix=True) as path:
             figures.animate(hip, angles, RECORD_HZ, labels, path)
         pictures.append("walk.gif")
     if len(shown) < len(args.u0):
