@@ -438,6 +438,25 @@ WALK_FOLDER_CASES = [
 ]
 
 
+def test_a_full_disk_under_tensorboard_is_one_line(tmp_path, capsys, monkeypatch):
+    """TensorBoard's writer thread meets the full disk; train.py says so once, not with its thread's traceback."""
+    import errno
+    import threading
+
+    from tensorboard.summary.writer import record_writer
+
+    def full(self, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(record_writer.RecordWriter, "write", full)
+    printed = []  # what the default hook would print: a thread's traceback
+    monkeypatch.setattr(threading, "excepthook", printed.append)
+    status, err = run_tool(train, ["--epochs", "4", "--eval-every", "2", "--hidden", "6", "--plot-every", "0",
+                                   "--logdir", str(tmp_path / "run"), "--no-progress"], capsys)
+    assert one_line(status, err, "train.py: error: cannot write") and "No space left on device" in err, err
+    assert printed == [] and threading.excepthook == printed.append
+
+
 def test_two_walks_that_chose_one_out_at_once(tmp_path):
     """Both saw the folder empty: the second to lock it is refused, and so is one that locks it after
     the first wrote it."""

@@ -344,8 +344,24 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+@contextlib.contextmanager
+def _quiet_writer_threads():
+    """An OSError in a thread (TensorBoard's event writer on a full disk) is not printed there: the
+    writer raises it again in the main thread, which says it in one line."""
+    previous = threading.excepthook
+
+    def hook(args):
+        if not issubclass(args.exc_type, OSError):
+            previous(args)
+    threading.excepthook = hook
+    try:
+        yield
+    finally:
+        threading.excepthook = previous
+
+
 def main(argv=None) -> int:
-    with _sigterm_as_interrupt():
+    with _sigterm_as_interrupt(), _quiet_writer_threads():
         status = _main(argv)
     return 128 + SIGNALS["received"] if status == 130 and SIGNALS["received"] else status
 
