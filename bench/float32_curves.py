@@ -66,7 +66,8 @@ def main(argv=None) -> None:
 
         figure, axes = plt.subplots(figsize=(7, 4))
         for name, style in (("float64", "-"), ("float32", "--")):
-            curves = runs[name]
+            start = 1 if runs[name]["epoch"][:1] == [0] else 0  # epoch 0 (the untrained network) has no log x
+            curves = {key: values[start:] for key, values in runs[name].items()}
             axes.plot(curves["epoch"], curves["train_error"], style, color="C0", label=f"training, {name}")
             axes.plot(curves["epoch"], curves["test_error"], style, color="C1", label=f"test, {name}")
         axes.set(xscale="log", yscale="log", xlabel="epoch", ylabel="error (2.16)",

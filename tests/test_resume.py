@@ -415,3 +415,27 @@ def test_a_short_run_is_marked_too_short_to_judge(tmp_path, capsys):
     verdicts = {path.parent.name: json.loads(path.read_text())["verdict"] for path in grid.glob("*/summary.json")}
     assert verdicts == {"gd_lr10_sigmoid_h8_divergence-window200_seed0": "too short to judge",
                         "gd_lr0.3_sigmoid_h8_divergence-window200_seed0": "not diverged"}
+
+
+def test_a_file_size_limit_during_the_curves_rewrite_leaves_them_whole(tmp_path, capsys):
+    """ulimit -f: the resume of a finished run cannot rewrite curves.csv (exit 2); the file stays whole,
+    and a later resume changes nothing."""
+    import resource
+
+    logdir = tmp_path / "run"
+    flags = ["--epochs", "300", "--eval-every", "1", "--checkpoint-every", "300", "--hidden", "6", "--plot-every", "0",
+             "--no-progress", "--logdir", str(logdir)]
+    assert main(flags, capsys)[0] == 0
+    before = (logdir / "curves.csv").read_bytes()
+    assert len(before) > 8192
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    resumed = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags, "--resume"], cwd=ROOT,
+                             capture_output=True, text=True, preexec_fn=limited)
+    assert resumed.returncode == 2 and "File too large" in resumed.stderr, resumed.stderr
+    assert len(resumed.stderr.strip().splitlines()) == 1, resumed.stderr
+    assert (logdir / "curves.csv").read_bytes() == before
+    assert main([*flags, "--resume"], capsys)[0] == 0
+    assert (logdir / "curves.csv").read_bytes() == before
