@@ -68,3 +68,33 @@ def test_the_thesis_tables_stand_beside_ours():
 def test_a_missing_folder_is_one_line_and_status_2(tmp_path, capsys):
     assert report.main([str(tmp_path / "nowhere")]) == 2
     assert "is not a folder of study runs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("spoil, message", [
+    (lambda run: (run / "summary.json").write_text('{"config": {'), "summary.json is not a readable summary "
+                                                                    "(JSONDecodeError)"),
+    (lambda run: (run / "summary.json").write_text(""), "summary.json is not a readable summary (JSONDecodeError)"),
+    (lambda run: (run / "summary.json").write_text("[1, 2]"),
+     "summary.json is not a run's summary (a JSON object with its config)"),
+    (lambda run: (run / "curves.csv").unlink(), "curves.csv: cannot read it (No such file or directory)"),
+    (lambda run: (run / "curves.csv").write_text("\r\n".join(
+        line[:8] if number == 2 else line for number, line in enumerate((run / "curves.csv").read_text().splitlines()))
+        + "\r\n"), "curves.csv line 3 is not a row of epoch, training and test error"),
+])
+def test_a_bad_run_folder_is_one_line_naming_it(runs_dir, tmp_path, capsys, spoil, message):
+    import shutil
+
+    copy = tmp_path / "runs"
+    shutil.copytree(runs_dir, copy)
+    run = sorted((copy / "fig3.3").glob("*/*/summary.json"))[0].parent
+    spoil(run)
+    assert report.main([str(copy), "--out", str(tmp_path / "reproduction.md")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"report: error: {run}") and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_an_out_that_is_a_folder_is_one_line(runs_dir, tmp_path, capsys):
+    (tmp_path / "taken.md").mkdir()
+    assert report.main([str(runs_dir), "--out", str(tmp_path / "taken.md")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"report: error: cannot write {tmp_path / 'taken.md'} (or its pictures): Is a directory\n", err
