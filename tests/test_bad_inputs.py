@@ -527,11 +527,12 @@ if __name__ == "__main__":  # the table of the closing note
         except (ValueError, TypeError) as raised:
             print(f"| library: {type(raised).__name__} | {raised} |")
     home = os.getcwd()
-    for tool, what, setup, argv, status, _, env in CASES:
+    for tool, what, setup, argv, status, message, env in CASES:
         with tempfile.TemporaryDirectory() as folder:
             os.chdir(folder)
             _, err, out, _, _ = run_case(setup, argv, env, tool)
             os.chdir(home)
         variables = "".join(f"{name}={value} " for name, value in env.items())
-        shown = (err if status == 2 or tool is train else out).strip().splitlines()[-1 if tool is train else 0]
+        lines = (err + out).strip().splitlines()
+        shown = next((line for line in lines if message in line), lines[-1])
         print(f"| {what}: `{variables}{Path(tool.__file__).name} {' '.join(argv)}` | {shown} |")
