@@ -30,7 +30,7 @@ from leakyrnn.cli import OneLineParser, choice, listing, number, path_labels, re
 
 from . import closed_loop  # noqa: E402
 from .body import BodyParams  # noqa: E402
-from .simulate import simulate_walkers  # noqa: E402
+from .simulate import out_of_bounds, simulate_walkers  # noqa: E402
 
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
 PUSH_TIME = 3.0
@@ -54,8 +54,9 @@ def run_scenarios(networks: dict, u0, pd_laws, seconds: float, scenarios=SCENARI
                 walks[f"{name}, {law}"] = closed_loop.drive_with_network(network, u0, seconds, pd_law=law, body=body,
                                                                          pushes=pushes)
         for controller, walk in walks.items():
-            for b, u in enumerate(u0):
-                rows.append({"scenario": label, "controller": controller, "u0": u, "fell": bool(walk.fell[b]),
+            for b, (u, failure) in enumerate(zip(u0, out_of_bounds(walk))):  # a failed simulation counts as a fall
+                rows.append({"scenario": label, "controller": controller, "u0": u,
+                             "fell": bool(walk.fell[b]) or failure is not None,
                              "distance": walk.distance[b].item(), "speed": walk.speed[b].item()})
         print(f"  {label}: done", file=sys.stderr, flush=True)
     return rows
@@ -132,7 +133,11 @@ def main(argv=None) -> int:
     except (CheckpointError, OSError) as error:
         print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
         return 2
-    rows = run_scenarios(networks, args.u0, args.pd_law, args.seconds)
+    try:
+        rows = run_scenarios(networks, args.u0, args.pd_law, args.seconds)
+    except ValueError as error:  # a network whose angles are not finite
+        print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
+        return 2
     checkpoints = ({"checkpoint": str(args.checkpoint[0])} if len(args.checkpoint) == 1
                    else {"checkpoints": dict(zip(labels, map(str, args.checkpoint)))})
     with atomic_writer(args.out / "robustness.json") as file:

@@ -3,14 +3,17 @@
 A checkpoint (or summary) is written to a temporary file beside its destination,
 flushed to disk, and renamed over it; a crash at any moment leaves either the old
 file or the new one, never a torn one (a temporary file left by a crash is removed
-by :func:`remove_stale_temporaries`).  One process at a time writes a run's folder:
-:class:`FolderLock`.  Checkpoints load without running code: :func:`load_checkpoint`.
+by :func:`remove_stale_temporaries`).  No file is written through a symbolic link: the
+rename replaces a link itself, :func:`append_to` and :class:`FolderLock` refuse one, and
+:func:`refuse_links` names one among a run's files.  One process at a time writes a run's
+folder: :class:`FolderLock`.  Checkpoints load without running code: :func:`load_checkpoint`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import math
 import os
@@ -21,21 +24,31 @@ import torch
 
 
 @contextlib.contextmanager
-def atomic_writer(path: str | os.PathLike):
-    """A binary file to write ``path``'s new contents to; it replaces ``path`` only when complete."""
+def atomic_path(path: str | os.PathLike, keep_suffix: bool = False):
+    """A temporary file name beside ``path`` (ending as ``path`` does with ``keep_suffix``, for writers
+    that pick the format by it, such as matplotlib's); the file written there is flushed to disk and
+    replaces ``path`` only when complete."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp" + path.suffix * keep_suffix,
+                                         dir=path.parent)
+    os.close(handle)
     try:
-        with os.fdopen(handle, "wb") as file:
-            yield file
-            file.flush()
+        yield Path(temporary)
+        with open(temporary, "rb") as file:
             os.fsync(file.fileno())
         os.chmod(temporary, 0o644)
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+
+
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike):
+    """A binary file to write ``path``'s new contents to; it replaces ``path`` only when complete."""
+    with atomic_path(path) as temporary, open(temporary, "wb") as file:
+        yield file
 
 
 def save_atomically(payload, path: str | os.PathLike) -> None:
@@ -45,8 +58,50 @@ def save_atomically(payload, path: str | os.PathLike) -> None:
     parameters are rows of stacked tensors) is saved as a copy of that part:
     ``torch.save`` would write the whole storage.
     """
+    payload = _compact(payload)
     with atomic_writer(path) as file:
-        torch.save(_compact(payload), file)
+        torch.save({**payload, "digest": digest(payload)}, file)
+
+
+def digest(payload) -> str:
+    """sha256 of ``payload``: its keys, every tensor's dtype, shape and bytes and every other value's
+    repr, in the payload's order; a changed byte inside a tensor's data unpickles fine, and is found
+    by this on load."""
+    hasher = hashlib.sha256()
+
+    def add(value):
+        if isinstance(value, torch.Tensor):
+            data = value.detach().cpu().contiguous().reshape(-1)
+            hasher.update(f"{value.dtype}{tuple(value.shape)}".encode())
+            hasher.update(data.view(torch.uint8).numpy().tobytes())
+        elif isinstance(value, dict):
+            for key, item in value.items():
+                if key != "digest":
+                    hasher.update(repr(key).encode())
+                    add(item)
+        elif isinstance(value, (list, tuple)):
+            for item in value:
+                add(item)
+        else:
+            hasher.update(repr(value).encode())
+    add(payload)
+    return hasher.hexdigest()
+
+
+def append_to(path: str | os.PathLike):
+    """``path`` opened to append text, refused (``OSError`` ELOOP) where it is a symbolic link."""
+    handle = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW)
+    return os.fdopen(handle, "a", newline="")
+
+
+def refuse_links(folder: str | os.PathLike, names) -> None:
+    """Refuse the folder whose entry ``names`` holds a symbolic link: a run's files are written in
+    place, and a link would send the writes to a file of the link's choosing."""
+    folder = Path(folder)
+    for name in names:
+        if (folder / name).is_symlink():
+            raise CheckpointError(f"{folder / name} is a symbolic link; a run's files must be regular "
+                                  f"files (remove the link, or choose another folder)")
 
 
 def remove_stale_temporaries(path: str | os.PathLike) -> None:
@@ -82,7 +137,9 @@ class FolderLock:
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path) / self.name
-        self.file = open(self.path, "a")  # noqa: SIM115 (held until release)
+        refuse_links(self.path.parent, [self.name])
+        handle = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o644)
+        self.file = os.fdopen(handle, "a")
         try:
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -148,4 +205,7 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
     if kind is not None and payload["config"].get("task") != kind:
         raise CheckpointError(f"checkpoint {path} holds a {payload['config'].get('task')!r} network, "
                               f"but a {kind!r} network is needed")
+    if "digest" in payload and payload["digest"] != digest(payload):  # older checkpoints have none
+        raise CheckpointError(f"checkpoint {path} is corrupt: its tensors do not match the digest they were "
+                              f"saved with")
     return payload

@@ -11,6 +11,8 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
+from .checkpoint import atomic_writer
+
 SPLITS = (("train_error", "training"), ("test_error", "test"))
 
 
@@ -28,11 +30,14 @@ def colours(count: int) -> list:
 def seed_band(curves: list[dict], key: str) -> tuple[list, list, list, list]:
     """(epochs, lowest, mean, highest) over the seeds' ``curves`` (curves.csv as read by
     :func:`leakyrnn.training.read_curves`) at every evaluated epoch; a seed that stopped early
-    leaves the band there and the others carry it on."""
+    leaves the band there and the others carry it on.  Epoch 0 (the untrained network, which
+    runs written before it was logged lack) only where every seed has it."""
     by_epoch: dict[int, list[float]] = {}
+    untrained = all(curve["epoch"][:1] == [0] for curve in curves)
     for curve in curves:
         for epoch, value in zip(curve["epoch"], curve[key]):
-            by_epoch.setdefault(int(epoch), []).append(value)
+            if epoch or untrained:
+                by_epoch.setdefault(int(epoch), []).append(value)
     epochs = sorted(by_epoch)
     return (epochs, [min(by_epoch[e]) for e in epochs], [statistics.fmean(by_epoch[e]) for e in epochs],
             [max(by_epoch[e]) for e in epochs])
@@ -64,6 +69,6 @@ def draw_configurations(configurations: list[tuple[str, list[dict]]], title: str
     handles, labels = axes[0].get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside right upper", fontsize=7, ncols=columns)
     figure.suptitle(title)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=dpi)
+    with atomic_writer(path) as file:  # a temporary file, then a rename: never a torn picture
+        figure.savefig(file, dpi=dpi, format="png")
     return path

@@ -35,9 +35,12 @@ def label_of(varied: dict) -> str:
     return ", ".join(f"{name}={format_value(value)}" for name, value in varied.items()) or "run"
 
 
-def _format(value: float | None, diverged: bool) -> str:
+MARKS = {"diverged": "*", "too short to judge": "?"}  # summary.json's verdict → the table's mark
+
+
+def _format(value: float | None, mark: str) -> str:
     text = "—" if value is None or not math.isfinite(value) else f"{value:.4f}"
-    return text + ("*" if diverged else "")
+    return text + mark
 
 
 def run_result(label: str, run_dir: Path) -> dict:
@@ -63,14 +66,18 @@ def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, 
     for result in results:
         label, summary = result["label"], result["summary"]
         configurations.setdefault(configuration_of(label), []).append(result["curves"])
-        diverged = summary["diverged"]
-        rows.append(f"| {label} | {_format(summary['final_train_error'], diverged)} "
-                    f"| {_format(summary['best_train_error'], diverged)} "
-                    f"| {_format(summary['final_test_error'], diverged)} "
-                    f"| {_format(summary['best_test_error'], diverged)} ({summary['best_test_epoch']}) "
+        mark = MARKS.get(summary.get("verdict"), "*" if summary["diverged"] else "")  # older runs: no verdict
+        rows.append(f"| {label} | {_format(summary['final_train_error'], mark)} "
+                    f"| {_format(summary['best_train_error'], mark)} "
+                    f"| {_format(summary['final_test_error'], mark)} "
+                    f"| {_format(summary['best_test_error'], mark)} ({summary['best_test_epoch']}) "
                     f"| {summary['epochs_run']} |")
     picture, table = out_dir / "comparison.png", out_dir / "table.md"
     draw_configurations(list(configurations.items()), title, picture, dpi=110)
     note = "\n\n`*`: the run diverged (stopped early); its best errors are from before it did.\n"
-    table.write_text(f"# {title}\n\n" + "\n".join(rows) + note)
+    if any(result["summary"].get("verdict") == "too short to judge" for result in results):
+        note += ("`?`: the run ends above its untrained error, too short for the divergence rule to judge "
+                 "(it needs half of --divergence-window).\n")
+    with atomic_writer(table) as file:
+        file.write((f"# {title}\n\n" + "\n".join(rows) + note).encode())
     return picture, table

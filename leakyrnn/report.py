@@ -23,10 +23,10 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from .checkpoint import atomic_writer, load_checkpoint
 from .claims import CHECKS, Verdict, close, number
 from .comparison_figure import draw_configurations
 from .studies import STUDIES, Study
-from .checkpoint import load_checkpoint
 from .training import CHECKPOINT_KEYS, TrainConfig, read_curves
 
 # Thesis Tables 4.1-4.5: activation → threshold ("inf" / "10") → c → (train, test, diverged).
@@ -58,8 +58,15 @@ TABLE_STUDY = {"Table 4.1": "table4.1-4.3", "Table 4.2": "table4.1-4.3", "Table 
 
 
 def read_summary(path: Path) -> dict:
-    """summary.json, whether it writes NaN/Infinity (Python's json) or null."""
-    return json.loads(path.read_text())
+    """summary.json, whether it writes NaN/Infinity (Python's json) or null; a ``ValueError`` naming
+    the file where it is unreadable, torn or not a run's summary."""
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path} is not a readable summary ({type(error).__name__})") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("config"), dict):
+        raise ValueError(f"{path} is not a run's summary (a JSON object with its config)")
+    return summary
 
 
 @dataclass
@@ -97,15 +104,25 @@ def read_runs(part_dir: Path) -> list[Run]:
     """The runs of a part: a grid's run folders, or the part folder itself when it was a single run.
     A run still training (no summary.json) is read as its checkpoint left it: :func:`progress_summary`."""
     runs = []
-    folders = [part_dir] if (part_dir / "curves.csv").exists() else []
-    for folder in folders + sorted(path.parent for path in part_dir.glob("*/curves.csv")):
+    files = ("summary.json", "curves.csv")
+    folders = [part_dir] if any((part_dir / name).exists() for name in files) else []
+    for folder in folders + sorted({path.parent for name in files for path in part_dir.glob(f"*/{name}")}):
         if (folder / "summary.json").exists():
             summary = read_summary(folder / "summary.json")
-            runs.append(Run(summary["config"], summary, read_curves(folder / "curves.csv")))
+            runs.append(Run(summary["config"], summary, _curves(folder)))
         elif (folder / "checkpoint.pt").exists():
             summary, curves = progress_summary(folder)
             runs.append(Run(summary["config"], summary, curves))
     return runs
+
+
+def _curves(folder: Path) -> dict:
+    """The run's curves.csv, or a ``ValueError`` naming it where it cannot be read."""
+    try:
+        return read_curves(folder / "curves.csv")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ValueError(f"{folder / 'curves.csv'}: cannot read it "
+                         f"({getattr(error, 'strerror', None) or type(error).__name__})") from None
 
 
 def progress_summary(folder: Path) -> tuple[dict, dict]:
@@ -114,7 +131,7 @@ def progress_summary(folder: Path) -> tuple[dict, dict]:
     resume continues."""
     state = load_checkpoint(folder / "checkpoint.pt", keys=CHECKPOINT_KEYS)
     epoch, errors, best = int(state["epoch"]), state.get("errors", {}), state["best"]
-    curves = read_curves(folder / "curves.csv")
+    curves = _curves(folder)
     kept = sum(1 for e in curves["epoch"] if e <= epoch)
     summary = {"final_train_error": errors.get("train"), "final_test_error": errors.get("test"),
                "best_train_error": best.get("train_error"), "best_train_epoch": best.get("train_epoch"),
@@ -351,14 +368,23 @@ def main(argv=None) -> int:
         if not runs_dir.is_dir():
             print(f"report: error: {runs_dir} is not a folder of study runs", file=sys.stderr)
             return 2
+    try:
+        included = [path.read_text() for path in args.include]
+    except (OSError, UnicodeDecodeError) as error:
+        print(f"report: error: cannot read --include: {getattr(error, 'strerror', None) or error}", file=sys.stderr)
+        return 2
     command = shlex.join(["python", "-m", "leakyrnn.report", *map(str, args.runs_dirs),
                           *(item for path in args.include for item in ("--include", str(path)))])
-    text = build(args.runs_dirs, args.out, [path.read_text() for path in args.include],
-                 pictures=not args.no_pictures, command=command)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    temporary = args.out.with_suffix(".tmp")
-    temporary.write_text(text + "\n")
-    temporary.replace(args.out)
+    try:
+        text = build(args.runs_dirs, args.out, included, pictures=not args.no_pictures, command=command)
+        with atomic_writer(args.out) as file:
+            file.write((text + "\n").encode())
+    except ValueError as error:
+        print(f"report: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"report: error: cannot write {args.out} (or its pictures): {error.strerror or error}", file=sys.stderr)
+        return 2
     print(f"wrote {args.out}")
     return 0
 

@@ -140,8 +140,8 @@ def test_ctrl_c_gives_one_line_and_resume_keeps_every_tensorboard_point(tmp_path
     (logdir / "checkpoint.pt.x1y2.tmp").write_bytes(b"left by a crash during a checkpoint write")
     assert main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)[0] == 0
     assert not list(logdir.glob("*.tmp"))  # a stale temporary is removed
-    assert steps(logdir) == [10, 20, 30, 40]  # 20 kept (the checkpoint's epoch), 30 purged and logged again
-    assert curve_epochs(logdir) == [10, 20, 30, 40]
+    assert steps(logdir) == [0, 10, 20, 30, 40]  # 20 kept (the checkpoint's epoch), 30 purged and logged again
+    assert curve_epochs(logdir) == [0, 10, 20, 30, 40]
 
 
 def test_resuming_a_finished_run_or_grid_changes_nothing(tmp_path, capsys):
@@ -160,33 +160,35 @@ def test_resuming_a_finished_run_or_grid_changes_nothing(tmp_path, capsys):
     assert "—" not in (grid / "table.md").read_text()
 
 
-def test_a_single_run_stopped_before_its_first_checkpoint_starts_over(tmp_path, monkeypatch, capsys):
+def test_a_single_run_stopped_before_its_first_checkpoint_continues_from_epoch_0(tmp_path, monkeypatch, capsys):
+    """A run's epoch-0 checkpoint is written before any other file: a run stopped before its first
+    periodic checkpoint resumes from it, silently, with no duplicated point."""
     logdir = tmp_path / "run"
     interrupt_at(monkeypatch, 15)
     status, err = main([*QUICK, "--logdir", str(logdir)], capsys)
     assert status == 130 and "(continues from epoch 0)" in err
     status, err = main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)
-    assert status == 0 and err.strip() == (f"train.py: {logdir} has no checkpoint.pt (stopped before its first one); "
-                                           f"starting that run over from epoch 0")
-    assert steps(logdir) == [10, 20, 30, 40] and curve_epochs(logdir) == [10, 20, 30, 40]
+    assert status == 0 and err == ""
+    assert steps(logdir) == [0, 10, 20, 30, 40] and curve_epochs(logdir) == [0, 10, 20, 30, 40]
+    alone = tmp_path / "alone"
+    assert main([*QUICK, "--logdir", str(alone)], capsys)[0] == 0
+    assert (alone / "curves.csv").read_bytes() == (logdir / "curves.csv").read_bytes()
 
 
-def test_a_grid_run_without_its_checkpoint_starts_over_alone(tmp_path, monkeypatch, capsys):
+def test_a_grid_run_without_its_checkpoint_is_refused_and_kept(tmp_path, monkeypatch, capsys):
     grid = tmp_path / "grid"
     flags = [*QUICK, "--lr", "0.1,0.3", "--logdir", str(grid)]
     interrupt_at(monkeypatch, 31)
     assert main(flags, capsys)[0] == 130
-    kept, lost = grid / "gd_lr0.1_sigmoid_h30_seed0", grid / "gd_lr0.3_sigmoid_h30_seed0"
+    lost = grid / "gd_lr0.3_sigmoid_h30_seed0"
     (lost / "checkpoint.pt").unlink()
+    before = (lost / "curves.csv").read_bytes()
     status, err = main([*flags, "--resume"], capsys)
-    assert status == 0 and err.strip() == (f"train.py: {lost} has no checkpoint.pt (stopped before its first one); "
-                                           f"starting that run over from epoch 0")
-    for logdir in (kept, lost):  # no duplicated steps in either
-        assert steps(logdir) == [10, 20, 30, 40] and curve_epochs(logdir) == [10, 20, 30, 40]
-    alone = tmp_path / "alone"
-    assert main([*QUICK, "--lr", "0.3", "--logdir", str(alone)], capsys)[0] == 0
-    assert torch.equal(torch.load(lost / "checkpoint.pt", weights_only=True)["model"]["W"],
-                       torch.load(alone / "checkpoint.pt", weights_only=True)["model"]["W"])
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"train.py: error: --resume: {lost} holds no run to continue (no checkpoint.pt) "
+                          f"but holds curves.csv, events.out.tfevents"), err
+    assert err.strip().endswith("which a new run would overwrite; move them away or choose another --logdir")
+    assert (lost / "curves.csv").read_bytes() == before
 
 
 def test_a_second_writer_is_refused(tmp_path, capsys):
@@ -259,6 +261,7 @@ def test_a_doctored_checkpoint_is_refused_in_one_line(tmp_path, capsys):
             (lambda c: c.update(epoch="ten"), "does not fit this run"),
     ):
         doctored = {**original, "config": dict(original["config"]), "model": dict(original["model"])}
+        del doctored["digest"]  # made by hand, not by train.py
         change(doctored)
         torch.save(doctored, logdir / "checkpoint.pt")
         status, err = main([*QUICK, "--epochs", "20", "--logdir", str(logdir), "--resume"], capsys)
@@ -323,3 +326,151 @@ def test_a_checkpoint_of_the_earlier_layout_resumes_to_the_same_run(tmp_path, mo
         assert list(got[name]) == ["W", "tau", "input_tau"]
         for key in expected[name]:
             assert torch.equal(got[name][key], expected[name][key]), (name, key)
+
+
+def same_results(got: Path, expected: Path) -> None:
+    """Two runs' checkpoints (weights, optimizer state, best weights), curves and summaries agree
+    bitwise (wall times aside)."""
+    a, b = (torch.load(folder / "checkpoint.pt", weights_only=True) for folder in (got, expected))
+    assert a["epoch"] == b["epoch"] and a["best"] == b["best"] and a["diverged"] == b["diverged"], got
+    for name in ("model", "best_model"):
+        for key in b[name]:
+            assert torch.equal(a[name][key], b[name][key]), f"{got}: {name}.{key} differs"
+    for index, state in b["optimizer"]["state"].items():
+        for key, value in state.items():
+            assert torch.equal(a["optimizer"]["state"][index][key], value), f"{got}: optimizer {key} differs"
+    assert (got / "curves.csv").read_bytes() == (expected / "curves.csv").read_bytes(), got
+    timeless = [{k: v for k, v in json.loads((folder / "summary.json").read_text()).items()
+                 if k not in ("wall_time_s", "seconds_per_epoch")} for folder in (got, expected)]
+    assert timeless[0] == timeless[1], got
+
+
+POPULATION = ["--epochs", "200", "--lr", "0.3,10", "--divergence-window", "40", "--checkpoint-every", "20",
+              "--eval-every", "10", "--hidden", "8", "--plot-every", "0", "--no-progress"]
+
+
+def test_a_resumed_population_never_ends_a_healthy_run_early(tmp_path, monkeypatch, capsys):
+    """lr = 10 diverges at epoch 50 (rule 3), after its checkpoint at 40; the interrupt at 121 leaves lr = 0.3's at
+    120.  The resume retrains lr = 10 from 40 alone, and lr = 0.3 goes on from 120 to the end (it ended at 120)."""
+    interrupted, whole = tmp_path / "interrupted", tmp_path / "whole"
+    interrupt_at(monkeypatch, 121)
+    assert main([*POPULATION, "--logdir", str(interrupted)], capsys)[0] == 130
+    for _ in range(2):  # a resume of the finished grid changes nothing
+        status, _ = main([*POPULATION, "--logdir", str(interrupted), "--resume"], capsys)
+        assert status == 0
+    assert main([*POPULATION, "--logdir", str(whole)], capsys)[0] == 0
+    names = ("gd_lr0.3_sigmoid_h8_divergence-window40_seed0", "gd_lr10_sigmoid_h8_divergence-window40_seed0")
+    assert sorted(path.name for path in whole.iterdir() if path.is_dir()) == list(names)
+    for name in names:
+        same_results(interrupted / name, whole / name)
+    healthy, diverged = (json.loads((interrupted / name / "summary.json").read_text()) for name in names)
+    assert (healthy["epochs_run"], healthy["diverged"]) == (200, False)
+    assert (diverged["epochs_run"], diverged["verdict"]) == (50, "diverged")
+
+
+def test_ctrl_c_after_the_runs_finish_prints_the_resume_line(tmp_path, monkeypatch, capsys):
+    """An interrupt while the grid's report is written: the resume line, then the resume writes the report."""
+    grid = tmp_path / "grid"
+    flags = [*QUICK, "--lr", "0.1,0.3", "--logdir", str(grid)]
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_py, "write_report", interrupted)
+    status, err = main(flags, capsys)
+    assert status == 130 and err == f"train.py: interrupted; resume with: {train_py.resume_command(flags, grid)}\n"
+    assert not (grid / "table.md").exists()
+    monkeypatch.undo()
+    assert main([*flags, "--resume"], capsys)[0] == 0
+    assert (grid / "table.md").exists() and (grid / "comparison.png").exists()
+    whole = tmp_path / "whole"
+    assert main([*QUICK, "--lr", "0.1,0.3", "--logdir", str(whole)], capsys)[0] == 0
+    assert (grid / "table.md").read_text() == (whole / "table.md").read_text()
+
+
+def test_ctrl_c_inside_a_runs_final_write_resumes(tmp_path, monkeypatch, capsys):
+    logdir = tmp_path / "run"
+    write_json = training.write_json
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training, "write_json", interrupted)
+    status, err = main([*QUICK, "--logdir", str(logdir)], capsys)
+    assert status == 130 and err.startswith("train.py: interrupted; resume with: python train.py"), err
+    monkeypatch.setattr(training, "write_json", write_json)
+    assert main([*QUICK, "--logdir", str(logdir), "--resume"], capsys)[0] == 0
+    whole = tmp_path / "whole"
+    assert main([*QUICK, "--logdir", str(whole)], capsys)[0] == 0
+    same_results(logdir, whole)
+
+
+def test_sigterm_stops_with_the_resume_line_and_143(tmp_path):
+    logdir = tmp_path / "run"
+    victim = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *QUICK, "--epochs", "100000",
+                               "--checkpoint-every", "10", "--logdir", str(logdir)], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while checkpoint_epoch(logdir / "checkpoint.pt") < 10 and victim.poll() is None:
+        assert time.monotonic() < deadline, "no checkpoint within 2 minutes"
+        time.sleep(0.05)
+    victim.send_signal(signal.SIGTERM)
+    assert victim.wait(timeout=60) == 143
+    err = victim.stderr.read()
+    assert err.startswith("train.py: interrupted at epoch") and f"--logdir {logdir} --resume" in err, err
+
+
+def test_a_finished_run_keeps_its_population_size(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    flags = [*QUICK, "--epochs", "20", "--lr", "0.1,0.3", "--logdir", str(grid)]
+    assert main(flags, capsys)[0] == 0
+    assert main([*flags, "--resume", "--population", "1"], capsys)[0] == 0
+    for summary in grid.glob("*/summary.json"):
+        assert json.loads(summary.read_text())["population_size"] == 2
+
+
+def test_a_new_run_never_overwrites_results(tmp_path):
+    (tmp_path / "summary.json").write_text('{"my": 1}\n')
+    with pytest.raises(training.CheckpointError, match="holds summary.json but no checkpoint.pt"):
+        training.fit(train_py.TrainConfig.for_task(epochs=2), train_py.figure8_task(), tmp_path, progress=False)
+    assert (tmp_path / "summary.json").read_text() == '{"my": 1}\n'
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["summary.json", "train.lock"]
+
+
+def test_a_short_run_is_marked_too_short_to_judge(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    status, err = main(["--epochs", "60", "--lr", "0.3,10", "--divergence-window", "200", "--hidden", "8",
+                        "--plot-every", "0", "--no-progress", "--logdir", str(grid)], capsys)
+    assert status == 0
+    assert err == ("train.py: gd_lr10_sigmoid_h8_divergence-window200_seed0 ends above its untrained error after 60 epochs; the divergence "
+                   "rule needs 100 (half of --divergence-window 200) to judge it\n")
+    table = (grid / "table.md").read_text()
+    row = next(line for line in table.splitlines() if line.startswith("| lr=10 |"))
+    assert row.count("?") == 4 and "`?`: the run ends above its untrained error" in table
+    verdicts = {path.parent.name: json.loads(path.read_text())["verdict"] for path in grid.glob("*/summary.json")}
+    assert verdicts == {"gd_lr10_sigmoid_h8_divergence-window200_seed0": "too short to judge",
+                        "gd_lr0.3_sigmoid_h8_divergence-window200_seed0": "not diverged"}
+
+
+def test_a_file_size_limit_during_the_curves_rewrite_leaves_them_whole(tmp_path, capsys):
+    """ulimit -f: the resume of a finished run cannot rewrite curves.csv (exit 2); the file stays whole,
+    and a later resume changes nothing."""
+    import resource
+
+    logdir = tmp_path / "run"
+    flags = ["--epochs", "300", "--eval-every", "1", "--checkpoint-every", "300", "--hidden", "6", "--plot-every", "0",
+             "--no-progress", "--logdir", str(logdir)]
+    assert main(flags, capsys)[0] == 0
+    before = (logdir / "curves.csv").read_bytes()
+    assert len(before) > 8192
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    resumed = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags, "--resume"], cwd=ROOT,
+                             capture_output=True, text=True, preexec_fn=limited)
+    assert resumed.returncode == 2 and "File too large" in resumed.stderr, resumed.stderr
+    assert len(resumed.stderr.strip().splitlines()) == 1, resumed.stderr
+    assert (logdir / "curves.csv").read_bytes() == before
+    assert main([*flags, "--resume"], capsys)[0] == 0
+    assert (logdir / "curves.csv").read_bytes() == before

@@ -46,8 +46,8 @@ import biped
 from biped import closed_loop, figures, speed_table
 from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
-from biped.simulate import simulate_walkers
-from leakyrnn.checkpoint import CheckpointError, atomic_writer, write_json
+from biped.simulate import out_of_bounds, simulate_walkers
+from leakyrnn.checkpoint import CheckpointError, FolderInUse, FolderLock, atomic_path, atomic_writer, write_json
 from leakyrnn.cli import (OneLineParser, choice, format_value, fresh_directory, listing, number, path_labels,
                           refuse_repeats, shortened)
 
@@ -143,8 +143,10 @@ def simulate(args, networks: dict):
 def walker_metrics(args, walk, cpg) -> dict:
     """One walk's metrics: at the top level for one u0, else a list under "walkers"."""
     walkers = []
-    for b, u0 in enumerate(args.u0):
+    for b, (u0, failure) in enumerate(zip(args.u0, out_of_bounds(walk))):
         entry = {"u0": u0, **{name: getattr(walk, name)[b].item() for name in METRICS}}
+        if failure:  # a failed simulation, not a walk
+            entry.update(fell=True, left_physical_bounds=failure)
         if cpg is not None:
             entry["tracking_error"] = (walk.angles[:, b] - cpg.angles[:, b]).pow(2).mean().sqrt().item()
             entry["reference_tracking_error"] = walk.tracking_error[b].item()
@@ -185,15 +187,19 @@ def draw(args, walks: dict, cpg, out: Path) -> list[str]:
     hip, angles = (torch.stack([getattr(walk, name)[:, b] for b, _, walk in rows], dim=1) for name in ("hip", "angles"))
     reference = None if cpg is None else torch.stack([walk.reference[:, b] for b, _, walk in rows], dim=1)
     time = next(iter(walks.values())).time
-    figures.plot_postures(hip, angles, RECORD_HZ, labels, out / "postures.png")
-    figures.plot_angles(time, angles, labels, out / "angles.png", reference=reference,
-                        cpg=None if cpg is None else cpg.angles[:, [b for b, _, _ in rows]])
+    with atomic_path(out / "postures.png", keep_suffix=True) as path:
+        figures.plot_postures(hip, angles, RECORD_HZ, labels, path)
+    with atomic_path(out / "angles.png", keep_suffix=True) as path:
+        figures.plot_angles(time, angles, labels, path, reference=reference,
+                            cpg=None if cpg is None else cpg.angles[:, [b for b, _, _ in rows]])
     pictures = ["postures.png", "angles.png"]
     if args.gif:
-        figures.animate(hip, angles, RECORD_HZ, labels, out / "walk.gif")
+        with atomic_path(out / "walk.gif", keep_suffix=True) as path:
+            figures.animate(hip, angles, RECORD_HZ, labels, path)
         pictures.append("walk.gif")
     if len(walks) > 1:
-        figures.plot_speeds(args.u0, cpg.speed.tolist(), speeds_of(walks), out / "speeds.png")
+        with atomic_path(out / "speeds.png", keep_suffix=True) as path:
+            figures.plot_speeds(args.u0, cpg.speed.tolist(), speeds_of(walks), path)
         pictures.append("speeds.png")
     if len(shown) < len(args.u0):
         print(f"the pictures show {len(shown)} of the {len(args.u0)} walkers: u0 = "
@@ -202,8 +208,11 @@ def draw(args, walks: dict, cpg, out: Path) -> list[str]:
 
 
 def speeds_of(walks: dict) -> dict:
-    """{label: (speeds, fells)} of every walk, as ``speed_table`` and ``figures.plot_speeds`` take them."""
-    return {label: (walk.speed.tolist(), walk.fell.tolist()) for label, walk in walks.items()}
+    """{label: (speeds, fells)} of every walk, as ``speed_table`` and ``figures.plot_speeds`` take them; a
+    walker whose simulation left physical bounds counts as fallen."""
+    return {label: (walk.speed.tolist(), [bool(fell or failure) for fell, failure in
+                                          zip(walk.fell.tolist(), out_of_bounds(walk))])
+            for label, walk in walks.items()}
 
 
 def main(argv=None) -> int:
@@ -216,7 +225,8 @@ def main(argv=None) -> int:
         name = shortened(f"{args.controller}_u0{','.join(map(format_value, args.u0))}")
         out = fresh_directory(args.out or Path("runs") / "walk" / name)
         out.mkdir(parents=True, exist_ok=True)
-    except (CheckpointError, RuntimeError) as error:
+        lock = claim(out)
+    except (CheckpointError, RuntimeError, FolderInUse) as error:
         print(f"walk.py: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
@@ -225,26 +235,61 @@ def main(argv=None) -> int:
     try:
         walks, cpg = simulate(args, networks)
     except KeyboardInterrupt:
+        give_up(out, lock)
         print(f"walk.py: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
         return 130
-    write_json(summarise(args, walks, cpg), out / "summary.json")
-    pictures = draw(args, walks, cpg, out)
+    except ValueError as error:  # a network whose angles are not finite
+        give_up(out, lock)
+        print(f"walk.py: error: {error}", file=sys.stderr)
+        return 2
+    try:
+        write_json(summarise(args, walks, cpg), out / "summary.json")
+        pictures = draw(args, walks, cpg, out)
+        if len(walks) > 1:
+            table = speed_table.markdown(args.u0, cpg.speed.tolist(), speeds_of(walks))
+            with atomic_writer(out / "speeds.md") as file:
+                file.write((table + "\n").encode())
+    except KeyboardInterrupt:
+        print(f"walk.py: interrupted while writing; {out} holds only the files that were complete", file=sys.stderr)
+        return 130
+    except OSError as error:
+        print(f"walk.py: error: cannot write {out}: {error.strerror}; it holds only the files that were complete",
+              file=sys.stderr)
+        return 2
     if len(walks) > 1:
-        table = speed_table.markdown(args.u0, cpg.speed.tolist(), speeds_of(walks))
-        with atomic_writer(out / "speeds.md") as file:
-            file.write((table + "\n").encode())
         print(table)
+        give_up(out, lock)
         print(f"results in {out}/: summary.json, speeds.md, {', '.join(pictures)}")
         return 0
     walk = next(iter(walks.values()))
+    failures = out_of_bounds(walk)
     for b, u0 in enumerate(args.u0):
+        if failures[b]:
+            print(f"u0 = {u0:g}: FAILED, the simulation left physical bounds ({failures[b]})")
+            continue
         state = "FELL" if walk.fell[b] else "walked"
         print(f"u0 = {u0:g}: {state}, speed {walk.speed[b].item():.3f} m/s over the second half, "
               f"distance {walk.distance[b].item():.2f} m in {args.seconds:g} s"
               + ("" if cpg is None else f" (CPG: {'FELL' if cpg.fell[b] else 'walked'}, "
                                         f"{cpg.speed[b].item():.3f} m/s, {cpg.distance[b].item():.2f} m)"))
+    give_up(out, lock)
     print(f"results in {out}/: summary.json, {', '.join(pictures)}")
     return 0
+
+
+def claim(out: Path) -> FolderLock:
+    """Lock ``out`` for this walk; refuse it where another walk holds it or has written it meanwhile."""
+    lock = FolderLock(out)
+    if any(path.name != FolderLock.name for path in out.iterdir()):
+        lock.release()
+        raise FolderInUse(f"{out} was written by another walk meanwhile; choose another --out")
+    return lock
+
+
+def give_up(out: Path, lock: FolderLock) -> None:
+    """Unlock ``out`` and remove the lock file (a walk that stops early leaves ``out`` as it found it)."""
+    lock.release()
+    (out / FolderLock.name).unlink(missing_ok=True)
 
 
 if __name__ == "__main__":
