@@ -16,6 +16,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+from .checkpoint import atomic_writer
 from .cli import format_value
 from .comparison_figure import draw_configurations
 from .training import TrainConfig, read_curves

@@ -381,7 +381,7 @@ FOLDER_CASES = [
      "--resume: d holds a single run (checkpoint.pt), not a grid; resume it without LIST flags of several values",
      {}),
     ("--resume with a wrong-shaped best_model", then(made(), wrong_best_model), [*TINY, "--logdir", "d", "--resume"],
-     2, "does not fit this run (ValueError: its best_model's W is (3, 3) torch.float64, the network's (11, 11) "
+     2, "does not fit this run (ValueError: its best_model's W is (3, 3) torch.float64, the network's (8, 11) "
         "torch.float64)", {}),
     ("--resume with a changed byte inside W's data in checkpoint.pt", then(made(), changed_byte_in_w),
      [*TINY, "--logdir", "d", "--resume"], 2,

@@ -11,7 +11,6 @@ SIGINT and SIGKILL at a random time.  Each seed is one trial; the trials stop af
 import contextlib
 import io
 import json
-import os
 import random
 import shlex
 import signal

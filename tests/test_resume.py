@@ -294,8 +294,10 @@ def test_a_malicious_checkpoint_runs_nothing(tmp_path, capsys):
 
 
 def _in_the_earlier_layout(path: Path) -> None:
-    """Rewrite a checkpoint as it was written when W (N, N) and τ (N,) held the input neurons' entries."""
+    """Rewrite a checkpoint as it was written when W (N, N) and τ (N,) held the input neurons' entries
+    (before checkpoints carried a digest)."""
     payload = torch.load(path, weights_only=True)
+    del payload["digest"]
     n_input = payload["model"]["input_tau"].numel()
     for name in ("model", "best_model"):
         state = payload[name]
