@@ -29,6 +29,13 @@ CHAPTER3_NOTE = ("The thesis gives no epoch count for its chapter-3 figures; 20 
 # --plot-every 0`, summary.json's wall time over the run-epochs: fig3.3 3.6 ms, fig3.13 2.9, fig3.6 1.6,
 # table4.1-4.3 7.0): `--study list` estimates from it.
 MS_PER_RUN_EPOCH = {"figure8": 3.5, "figure8_single": 1.6, "biped": 7.0}
+# One step per pattern (--update pattern, 8 a biped epoch) against one per epoch, both on 16 biped networks of
+# one population on one thread (`train.py --task biped --activation relu --lr 0.001,0.01,0.1,1 --seed 0,1,2,3
+# --epochs 30 --update epoch|pattern --threads 1`, seconds_per_epoch): 208.6 / 137.1 ms on a loaded machine.
+PATTERN_COST = 1.5
+# Tables 4.1-4.5's candidate reading (docs/model.md#per-pattern-updates): one step per training pattern,
+# dt = 0.01 entering the step twice, threshold 10 on the adjoint of e = y - d (without dt).
+TABLE_READING = ("--update", "pattern", "--grad-scale", "0.01", "--threshold-scale", "0.01")
 
 
 @dataclass(frozen=True)
@@ -64,7 +71,9 @@ class Study:
         return total
 
     def estimated_seconds(self) -> float:
-        return self.runs() * self.epochs * MS_PER_RUN_EPOCH[self.task] / 1e3
+        per_pattern = any(flags[i:i + 2] == ("--update", "pattern") for _, flags in self.parts
+                          for i in range(len(flags)))
+        return self.runs() * self.epochs * MS_PER_RUN_EPOCH[self.task] * (PATTERN_COST if per_pattern else 1) / 1e3
 
     def command(self) -> str:
         return f"python train.py --study {self.name}"
@@ -77,10 +86,15 @@ def _chapter3(name, source, varied, parts, claim, task="figure8", epochs=CHAPTER
 
 BASELINE = ("baseline", ("--lr", "1"))  # "learning rate c = 1 will be added to all comparison plots" (§3.2)
 TABLE_NOTE = ("Tables 4.1-4.5 as docs/biped.md#network fixes the network (2-10-4, dt = 0.01 s, τ_min = 0.05, W uniform "
-              "in ±0.1, τ starts at 1, outputs start at the first posture), plain gradient descent, one "
-              "seed (the thesis ran one) and the chapter-4 default of train.py for the sequence length "
-              "(see docs/reproduction.md, 'The chapter-4 mismatch'). A run stops (*) when its error "
-              "exceeds 10 times its first error or is not finite.")
+              "in ±0.1, τ starts at 1, outputs start at the first posture), plain gradient descent, seeds 0-3 "
+              "(the thesis ran one) and the chapter-4 default of train.py for the sequence length "
+              "(see 'The chapter-4 mismatch under (2.16) as printed' below). The preset trains under the "
+              "candidate reading of the thesis's update (`--update pattern --grad-scale 0.01 --threshold-scale "
+              "0.01`, docs/model.md#per-pattern-updates): one step per training pattern, dt entering the step "
+              "twice, threshold 10 acting on the adjoint of e = y - d; under (2.16) as printed (one step per "
+              "epoch) the linear and rectifier networks diverge at c = 0.1 and 1 in every seed within three "
+              "updates, against the thesis's stable linear rows. A run stops (*) when its error exceeds 10 "
+              "times its first error or is not finite.")
 
 STUDIES = {study.name: study for study in (
     _chapter3("fig3.3", "Figure 3.3", "learning constant c ∈ {0.1, 0.3, 1, 3, 10}",
@@ -141,8 +155,8 @@ STUDIES = {study.name: study for study in (
     Study("table4.1-4.3", "Tables 4.1-4.3",
           "activation (scaled sigmoid, linear, rectifier) × c ∈ {0.001, 0.01, 0.1, 1} × threshold ∈ {∞, 10}",
           (("tables", ("--activation", "scaled_sigmoid,linear,relu", "--lr", "0.001,0.01,0.1,1",
-                       "--grad-threshold", "none,10", "--optimizer", "gd")),),
-          1_000_000, (0,),
+                       "--grad-threshold", "none,10", "--optimizer", "gd", *TABLE_READING)),),
+          1_000_000, (0, 1, 2, 3),
           "sigmoid activation function gives the worst results because all simulations were diverged [...] "
           "Linear activation function has a stable training period [...] error gradient limitation "
           "decreased the speed of training for all configurations with linear activation [...] Rectifier "
@@ -151,8 +165,8 @@ STUDIES = {study.name: study for study in (
           TABLE_NOTE, "biped"),
     Study("table4.4-4.5", "Tables 4.4-4.5", "linear and rectifier × c × threshold, trained to 2 million epochs",
           (("tables", ("--activation", "linear,relu", "--lr", "0.001,0.01,0.1,1",
-                       "--grad-threshold", "none,10", "--optimizer", "gd")),),
-          2_000_000, (0,),
+                       "--grad-threshold", "none,10", "--optimizer", "gd", *TABLE_READING)),),
+          2_000_000, (0, 1, 2, 3),
           "In this second training phase, generally error rates are decreases but do not change too much "
           "as seen in the first phase of training",
           TABLE_NOTE + " train.py refuses to resume a checkpoint under another --epochs, so the second "
