@@ -70,7 +70,8 @@ def test_a_missing_folder_is_one_line_and_status_2(tmp_path, capsys):
     assert "is not a folder of study runs" in capsys.readouterr().err
 
 
-REGENERATE = ["docs/results", "--include", "docs/results/chapter4-evidence.md"]  # docs/reproduction.md's command
+REGENERATE = ["docs/results", "--include", "docs/results/chapter4-evidence.md",  # docs/reproduction.md's command
+              "--include", "docs/results/chapter4-walk.md"]
 
 
 def test_the_committed_report_regenerates_from_the_committed_results(tmp_path, monkeypatch):
