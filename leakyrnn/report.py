@@ -208,10 +208,15 @@ def verdicts(study: Study, parts: dict[str, list[Group]]) -> list[Verdict] | str
 
 
 def wall_time(runs: list[Run]) -> float:
-    """A part's training time: its populations ran one after another, and a population's runs share
-    one wall time."""
-    return sum({round(number(run.summary.get("wall_time_s")), 6) for run in runs
-                if not math.isnan(number(run.summary.get("wall_time_s")))})
+    """A part's training time: the sum over its populations (runs of one shape, :meth:`TrainConfig.shape_key`)
+    of each one's wall time, which its runs share (a run still training: its checkpoint's, the longest)."""
+    longest: dict[tuple, float] = {}
+    for run in runs:
+        seconds = number(run.summary.get("wall_time_s"))
+        if not math.isnan(seconds):
+            key = TrainConfig.from_dict(run.config).shape_key()
+            longest[key] = max(longest.get(key, 0.0), seconds)
+    return sum(longest.values())
 
 
 def thesis_table(name: str, groups: list[Group]) -> str:
