@@ -88,8 +88,7 @@ class Group:
         return [number(run.summary.get(key)) for run in self.runs]
 
     def mean(self, key: str) -> float:
-        finite = [v for v in self.values(key) if not math.isnan(v)]
-        return statistics.fmean(finite) if finite else math.nan
+        return _mean(self.values(key))
 
     def spread(self, key: str) -> float:
         finite = [v for v in self.values(key) if not math.isnan(v)]
@@ -267,6 +266,7 @@ def _up_to(run: Run, epochs: int, key: str) -> float:
 
 
 def _mean(values: list[float]) -> float:
+    """The mean of the values that are numbers (NaN: none is)."""
     finite = [v for v in values if not math.isnan(v)]
     return statistics.fmean(finite) if finite else math.nan
 

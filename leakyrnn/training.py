@@ -1,12 +1,12 @@
 """The training loop: BPTT epochs over a :class:`SequenceTask`, logged to TensorBoard.
 
 One epoch is a forward and backward pass over every training pattern as one
-batch and one optimizer step (docs/figure8.md#epoch); :func:`fit` is that loop for
-one network, written out.  :func:`fit_population` trains several networks of the
-same shape together — a grid's runs, each with its own settings, optimizer state,
-curves and files — in one batched forward, backward and step per epoch
-(:class:`~leakyrnn.population.Population`), each ending bitwise where :func:`fit`
-ends it.  Every ``eval_every`` epochs the whole network is scored on the training
+batch and one optimizer step (docs/figure8.md#epoch), or with ``update="pattern"``
+one step per training pattern (:func:`pattern_steps`).  :func:`fit_population` trains
+several networks of the same shape together — a grid's runs, each with its own
+settings, optimizer state, curves and files — in one batched forward, backward and
+step per epoch (:class:`~leakyrnn.population.Population`); :func:`fit` is a population
+of one, so both run the same epochs (:func:`_train`).  Every ``eval_every`` epochs the whole network is scored on the training
 and the test set with the error (2.16) — the curves stay in that error whatever
 the training cost — and each pattern's error is logged; every ``plot_every``
 epochs a figure of outputs against targets.

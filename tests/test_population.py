@@ -26,7 +26,7 @@ CONFIGS = [dataclasses.replace(config, plot_every=0) for config in (
 
 
 def assert_population_equals_one_by_one(configs, tmp_path):
-    """fit_population's runs end where fit's one-network loop ends each of them, bitwise."""
+    """fit_population's runs end where fit (a population of one) ends each of them, bitwise."""
     task = figure8_task()
     together = fit_population(configs, task, [tmp_path / f"pop{k}" for k in range(len(configs))],
                               progress=False)
