@@ -86,6 +86,8 @@ def fresh_directory(path: Path) -> Path:
 def format_value(value) -> str:
     """A setting as text: a float in ``%g`` where that reads back as the same float, else its
     ``repr`` (0.1 and 0.1000001 stay two names)."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
     if isinstance(value, float):
         short = f"{value:g}"
         return short if float(short) == value else repr(value)

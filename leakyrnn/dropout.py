@@ -9,9 +9,15 @@ of C are zero: it gets no input from, and sends no output to, any neuron
 (itself included).  Only hidden neurons are ever isolated.
 
 1. :class:`RandomIsolation`: each epoch round(p · n_hidden) hidden neurons, drawn
-   afresh, are isolated; evaluation uses the whole network.
+   afresh, are isolated; evaluation uses the whole network, its hidden neurons'
+   outgoing weights scaled by the fraction kept (:meth:`RandomIsolation.scaled_evaluation_mask`).
 2. :class:`GroupAlternation`: the hidden neurons form two fixed halves with no
    connections between them; epoch e trains half e % 2 with the other isolated.
+   Each half is evaluated alone, and both together with the hidden → output
+   weights halved ("halved") or as trained ("combined").
+
+A scaled evaluation mask is a float mask: the network multiplies it into W as it
+multiplies a bool one.
 
 Masks are pure functions of their arguments (and of the seed), so a resumed run
 draws the same masks.
@@ -102,6 +108,14 @@ class RandomIsolation:
         """The whole network: every connection present."""
         return torch.ones(self.n_neurons, self.n_neurons, dtype=torch.bool)
 
+    def scaled_evaluation_mask(self) -> torch.Tensor:
+        """The whole network with every hidden neuron's outgoing weights times the fraction of hidden
+        neurons an epoch keeps, 1 - round(p · n_hidden) / n_hidden: dropout's inference rule
+        (Srivastava et al. 2014), each neuron's input at its expected value under training's masks."""
+        mask = torch.ones(self.n_neurons, self.n_neurons, dtype=torch.float64)
+        mask[:, self.n_input:self.n_input + self.n_hidden] = 1 - self.n_isolated / self.n_hidden
+        return mask
+
 
 class GroupAlternation:
     """Two alternately trained halves of the hidden neurons (§3.8, second way).
@@ -114,13 +128,13 @@ class GroupAlternation:
     :func:`keep_frozen` keeps them at zero under any optimizer.
     """
 
-    EVALUATIONS = ("upper half", "lower half", "combined")
+    EVALUATIONS = ("upper half", "lower half", "combined", "halved")
 
     def __init__(self, n_input: int, n_hidden: int, n_output: int) -> None:
         _check_sizes(n_input, n_hidden, n_output)
         if n_hidden % 2 != 0 or n_hidden == 0:
             raise ValueError(f"n_hidden must be even and > 0 to split into two equal groups, got {n_hidden}")
-        self.n_neurons = n_input + n_hidden + n_output
+        self.n_neurons, self.n_output = n_input + n_hidden + n_output, n_output
         half = n_hidden // 2
         self.groups = (
             torch.arange(n_input, n_input + half),
@@ -147,11 +161,19 @@ class GroupAlternation:
         return self.group_mask(epoch % 2)
 
     def evaluation_mask(self, which: str = "combined") -> torch.Tensor:
-        """The mask for reporting: "upper half" (group 0), "lower half" (group 1) or "combined"."""
+        """The mask for reporting: "upper half" (group 0), "lower half" (group 1), "combined" (both
+        halves, W as trained) or "halved": both halves with the hidden → output weights times 1/2, so
+        that the outputs take the mean of what each half, trained to drive them alone, sends them (the
+        inference rule of dropout at the halves' p = 0.5, where only the outputs are shared)."""
         if which not in self.EVALUATIONS:
             raise ValueError(f"which must be one of {self.EVALUATIONS}, got {which!r}")
         if which == "combined":
             return self.combined_mask()
+        if which == "halved":
+            mask = self.combined_mask().to(torch.float64)
+            hidden = torch.cat(self.groups)
+            mask[self.n_neurons - self.n_output:, hidden] *= 0.5
+            return mask
         return self.group_mask(self.EVALUATIONS.index(which))
 
     @torch.no_grad()

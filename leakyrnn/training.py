@@ -17,9 +17,9 @@ test error), ``checkpoint.pt`` (everything the run depends on, written every
 end, ``summary.json``.  ``fit(..., resume=True)`` continues from the checkpoint
 and ends bitwise identical to an uninterrupted run on the CPU.
 
-A run *diverges* (it stops, is marked ``diverged`` in summary.json and ``*`` in a
-grid's table, as the thesis marks runs "terminated because of instability or
-divergence") when
+With ``early_stop`` (train.py's default, to save time) a run *diverges* (it stops, is
+marked ``diverged`` in summary.json and ``*`` in a grid's table, as the thesis marks runs
+"terminated because of instability or divergence") when
 
 1. an epoch's cost is NaN/Inf or above ``divergence_factor`` times the first epoch's
    (checked every epoch, before its step);
@@ -37,6 +37,15 @@ divergence") when
 A run shorter than half the window that ends above its untrained error cannot be judged by
 rule 3: its summary's ``verdict`` says "too short to judge" (else "diverged" or "not
 diverged"), and train.py says so (``?`` in a grid's table).
+
+Without ``early_stop`` (``--early-stop off``, as the studies run) a run goes its whole length
+and stops early only on a non-finite cost, error, weight or time constant; its summary's
+``verdict`` is then read from the whole curve (:mod:`leakyrnn.curve_verdict`: blew up, rose
+after learning, oscillates or stable).
+
+The trained cost is the mean over a step's patterns of (2.16) (or (3.13)); ``cost_patterns``
+and ``cost_time`` choose other scales of it (:func:`cost_scale`, docs/figure8.md#readings).
+The curves stay in the error (2.16) whatever the cost.
 
 The untrained network is evaluated once, at epoch 0, and logged as epoch 0 of the curves
 (curves.csv, TensorBoard): it is the first "best", so a run that never improves on it keeps
@@ -62,6 +71,7 @@ from tqdm import tqdm
 
 from .checkpoint import (CheckpointError, FolderLock, append_to, atomic_writer, load_checkpoint, refuse_links,
                          remove_stale_temporaries, save_atomically, write_json)
+from . import curve_verdict
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
@@ -76,6 +86,10 @@ from .tensorboard import write_error_layout
 
 OPTIMIZERS = ("gd", "momentum", "dbd", "adam")
 UPDATES = ("epoch", "pattern")  # one step per epoch on the whole set, or one per training pattern
+COST_PATTERNS = ("mean", "sum")  # the trained cost over a step's patterns (docs/figure8.md#readings)
+COST_TIMES = ("dt", "steps", "mean")  # each pattern's cost over its time steps (docs/figure8.md#readings)
+DROPOUT_EVALUATIONS = ("scaled", "full")  # docs/model.md#dropout
+EARLIER_DEFAULTS = {"dropout_eval": "full"}  # how runs whose config lacks a field were trained
 WEIGHT_LIMIT = 1e12  # |W| or |τ| beyond this is divergence (rule 2): healthy figure-8 runs stay below 100
 CHECKPOINT_KEYS = ("config", "model", "optimizer", "epoch", "elapsed_s", "best", "best_model", "diverged")
 OBJECTIVES = {"mse": pattern_errors, "xent": pattern_cross_entropies}  # what each loss trains on
@@ -126,6 +140,10 @@ class TrainConfig:
     update: str = "epoch"  # one step per epoch on all patterns, or "pattern": one per training pattern in order
     grad_scale: float = 1.0  # the step takes grad_scale times ∂E/∂W, ∂E/∂τ (chapter 4's reading: dt)
     threshold_scale: float = 1.0  # (4.9) compares ‖z(k)‖ / threshold_scale with the threshold (reading: dt)
+    early_stop: bool = True  # stop a run by the divergence rules; False: it goes its whole length
+    cost_patterns: str = "mean"  # the trained cost E over a step's patterns: their "mean" or "sum"
+    cost_time: str = "dt"  # each pattern's E over time: "dt" Σ_k as (2.16), "steps" Σ_k, or "mean" over k
+    dropout_eval: str = "scaled"  # dropout runs scored with (1 - p)-scaled weights, or "full" (all of W)
 
     def __post_init__(self):
         if self.optimizer not in OPTIMIZERS:
@@ -133,8 +151,12 @@ class TrainConfig:
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
         parse_dropout(self.dropout)
-        if self.update not in UPDATES:
-            raise ValueError(f"update must be one of {', '.join(UPDATES)}, got {self.update!r}")
+        for name, allowed in (("update", UPDATES), ("cost_patterns", COST_PATTERNS), ("cost_time", COST_TIMES),
+                              ("dropout_eval", DROPOUT_EVALUATIONS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if not isinstance(self.early_stop, bool):
+            raise ValueError(f"early_stop must be True or False, got {self.early_stop!r}")
         for name in ("grad_scale", "threshold_scale"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -156,8 +178,10 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
+        """The config of a summary or checkpoint; a field it lacks (written before the field existed)
+        takes the value that reproduces how that run was trained (:data:`EARLIER_DEFAULTS`)."""
         known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in values.items() if k in known})
+        return cls(**{**EARLIER_DEFAULTS, **{k: v for k, v in values.items() if k in known}})
 
 
 BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data
@@ -233,13 +257,27 @@ def build_dropout(config: TrainConfig, network: LeakyRNN):
     return None
 
 
-def evaluation_masks(dropout) -> dict[str, torch.Tensor | None]:
-    """The networks a run is scored as: the whole one, or for groups each half and both."""
+def evaluation_masks(dropout, evaluation: str = "scaled") -> dict[str, torch.Tensor | None]:
+    """The networks a run is scored as, by score suffix ("" is the one its curves judge): the whole
+    one; with random isolation under ``evaluation="scaled"`` its (1 - p)-scaled weights; for groups
+    each half, and both with the hidden → output weights halved ("scaled") or as trained ("full")."""
     if isinstance(dropout, GroupAlternation):
-        return {"": dropout.evaluation_mask("combined"),
+        return {"": dropout.evaluation_mask("halved" if evaluation == "scaled" else "combined"),
                 "_upper_half": dropout.evaluation_mask("upper half"),
                 "_lower_half": dropout.evaluation_mask("lower half")}
+    if isinstance(dropout, RandomIsolation) and evaluation == "scaled":
+        return {"": dropout.scaled_evaluation_mask()}
     return {"": None}
+
+
+def averaged_halves(scores: dict, task: SequenceTask) -> dict:
+    """The scores of the network whose outputs are the mean of the two halves' (group dropout's other
+    combination), by split, from the halves' scores."""
+    averaged = {}
+    for split, targets in (("train", task.train_targets), ("test", task.test_targets)):
+        outputs = (scores[f"{split}_upper_half"][0] + scores[f"{split}_lower_half"][0]) / 2
+        averaged[f"{split}_averaged"] = (outputs, pattern_errors(outputs, targets, task.dt))
+    return averaged
 
 
 def log_scalars(writer: SummaryWriter, values: dict[str, float], step: int) -> None:
@@ -267,26 +305,32 @@ class CurveFile:
     edited is refused, not continued.  A torn last row (a crash during an append) is dropped.
     """
 
-    header = ["epoch", "train_error", "test_error"]
+    header = ["epoch", "train_error", "test_error"]  # and one column per further score (group dropout's halves)
 
-    def __init__(self, path: Path, resume_epoch: int | None = None, expected_rows: int | None = None):
-        self.path = path
+    def __init__(self, path: Path, resume_epoch: int | None = None, expected_rows: int | None = None,
+                 scores: tuple[str, ...] = ("train", "test")):
+        self.path, self.scores = path, scores
+        header = ["epoch", *(f"{score}_error" for score in scores)]
         rows = []
         if resume_epoch is not None and path.exists():
             rows = [row for row in curve_rows(path) if int(row[0]) <= resume_epoch]
+            if rows and len(rows[0]) != len(header):
+                raise CheckpointError(f"{path} has {len(rows[0])} columns, its run writes {len(header)} "
+                                      f"({','.join(header)}): the file is another run's or edited")
         if expected_rows is not None and len(rows) != expected_rows:
             raise CheckpointError(f"{path} holds {len(rows)} of the {expected_rows} rows its checkpoint (epoch "
                                   f"{resume_epoch}) was written after: the file was cut short or edited; "
                                   f"restore it, or train the run again in a new folder")
         text = io.StringIO()
-        csv.writer(text).writerows([self.header, *rows])
+        csv.writer(text).writerows([header, *rows])
         with atomic_writer(path) as file:
             file.write(text.getvalue().encode())
         self.rows = len(rows)
 
-    def append(self, epoch: int, train_error: float, test_error: float) -> None:
+    def append(self, epoch: int, errors: dict[str, float]) -> None:
+        """The row of ``epoch``: its errors by score name (``"train"``, ``"test"``, …)."""
         with append_to(self.path) as file:
-            csv.writer(file).writerow([epoch, repr(train_error), repr(test_error)])
+            csv.writer(file).writerow([epoch, *(repr(errors[score]) for score in self.scores)])
         self.rows += 1
 
 
@@ -296,8 +340,10 @@ def curve_rows(path: Path) -> list[list[str]]:
     not a row of non-decreasing epochs and finite errors is a ``ValueError`` naming it."""
     text = Path(path).read_text()
     lines = text.splitlines()
-    if not lines or lines[0] != ",".join(CurveFile.header):
-        raise ValueError(f"{path} is not a curves file (its first line is not {','.join(CurveFile.header)})")
+    if not lines or lines[0].split(",")[:3] != CurveFile.header:
+        raise ValueError(f"{path} is not a curves file (its first line does not begin with "
+                         f"{','.join(CurveFile.header)})")
+    width = len(lines[0].split(","))
     if not text.endswith("\n"):
         lines = lines[:-1]
     rows, last = [], -1
@@ -305,7 +351,7 @@ def curve_rows(path: Path) -> list[list[str]]:
         row = line.split(",")
         try:
             epoch = int(row[0])
-            good = len(row) == 3 and epoch >= last and all(math.isfinite(float(value)) for value in row[1:])
+            good = len(row) == width and epoch >= last and all(math.isfinite(float(value)) for value in row[1:])
         except ValueError:
             good = False
         if not good:
@@ -317,9 +363,10 @@ def curve_rows(path: Path) -> list[list[str]]:
 
 
 def read_curves(path: Path) -> dict[str, list[float]]:
-    """A run's curves.csv as columns (with or without the epoch-0 row that older runs lack)."""
+    """A run's curves.csv as columns by header name (with or without the epoch-0 row that older runs lack)."""
     rows = curve_rows(path)
-    return {key: [float(row[column]) for row in rows] for column, key in enumerate(CurveFile.header)}
+    header = Path(path).read_text().partition("\n")[0].split(",")
+    return {key: [float(row[column]) for row in rows] for column, key in enumerate(header)}
 
 
 def check_run_folder(logdir: Path) -> None:
@@ -337,7 +384,8 @@ class Run:
         self.network = build_network(config, task)
         self.optimizer = build_optimizer(config, self.network)
         self.dropout = build_dropout(config, self.network)
-        self.evaluation_masks = evaluation_masks(self.dropout)
+        self.evaluation_masks = evaluation_masks(self.dropout, config.dropout_eval)
+        self.averages_halves = isinstance(self.dropout, GroupAlternation) and config.dropout_eval == "scaled"
         self.start_epoch, self.elapsed, self.diverged = 0, 0.0, False
         self.best = {"train_error": math.inf, "train_epoch": None, "test_error": math.inf,
                      "test_epoch": None, "initial_error": None, "untrained_error": None, "worse_since": None}
@@ -361,7 +409,8 @@ class Run:
             if not self.begun:
                 self.save_checkpoint(0, 0.0)
             self.curves = CurveFile(self.logdir / "curves.csv", *((self.start_epoch, self.curve_rows)
-                                                                  if self.begun else ()))
+                                                                  if self.begun else (None, None)),
+                                    scores=self.curve_scores())
         except BaseException:
             self.lock.release()
             raise
@@ -425,6 +474,14 @@ class Run:
         if not 0 <= self.start_epoch <= config.epochs:
             raise CheckpointError(f"checkpoint {path} is at epoch {self.start_epoch}, outside 0..{config.epochs}")
 
+    def curve_scores(self) -> tuple[str, ...]:
+        """The scores curves.csv holds: training and test error, and under a scaled evaluation of
+        group dropout each half's and the averaged halves'."""
+        if not self.averages_halves:
+            return ("train", "test")
+        return ("train", "test", *(split + suffix for suffix in ("_upper_half", "_lower_half", "_averaged")
+                                   for split in ("train", "test")))
+
     def training_mask(self, epoch: int) -> torch.Tensor | None:
         return None if self.dropout is None else self.dropout.training_mask(epoch).to(self.config.device)
 
@@ -433,17 +490,6 @@ class Run:
         if connectivity is None:
             return contextlib.nullcontext()
         return keep_frozen(connectivity, self.network.W, self.network.tau)
-
-    @torch.no_grad()
-    def scores(self, task: SequenceTask) -> dict:
-        """The outputs and per-pattern errors (2.16) on both sets, for each evaluation mask."""
-        scores = {}
-        for suffix, mask in self.evaluation_masks.items():
-            for split, inputs, targets, initial in _splits(task):
-                y0 = self.network.initial_state(inputs.shape[1], initial)
-                outputs, _ = self.network(inputs, y0, connectivity=mask)
-                scores[split + suffix] = (outputs, pattern_errors(outputs, targets, task.dt))
-        return scores
 
     def adjusts_gradient(self) -> bool:
         config = self.config
@@ -467,7 +513,8 @@ class Run:
         weights stay those that gave the error)."""
         if self.best["initial_error"] is None:
             self.best["initial_error"] = loss
-        if not (math.isfinite(loss) and loss <= self.config.divergence_factor * self.best["initial_error"]):
+        limit = self.config.divergence_factor * self.best["initial_error"] if self.config.early_stop else math.inf
+        if not (math.isfinite(loss) and loss <= limit):
             self.diverged = self.stopped = True
             self.epoch = epoch  # this epoch's step is not taken
 
@@ -487,7 +534,7 @@ class Run:
         train_error, test_error = scores["train"][1].mean().item(), scores["test"][1].mean().item()
         self.best.update(untrained_error=train_error)
         if math.isfinite(train_error) and math.isfinite(test_error):
-            self.curves.append(0, train_error, test_error)
+            self.curves.append(0, {name: errors.mean().item() for name, (_, errors) in scores.items()})
             self.log(0, scores, task, {})
         if math.isfinite(train_error):
             self.best.update(train_error=train_error, train_epoch=0)
@@ -505,7 +552,7 @@ class Run:
             self.best["worse_since"] = None
         worse_for = math.nan if self.best["worse_since"] is None else done - self.best["worse_since"]
         stalled = bool(window) and (worse_for >= window or (done == self.config.epochs and worse_for >= window / 2))
-        if not math.isfinite(largest) or largest > WEIGHT_LIMIT or stalled:
+        if not math.isfinite(largest) or (self.config.early_stop and (largest > WEIGHT_LIMIT or stalled)):
             self.diverged = self.stopped = True
 
     def log(self, done: int, scores: dict, task: SequenceTask, scalars: dict) -> None:
@@ -525,7 +572,7 @@ class Run:
         if not (math.isfinite(self.train_error) and math.isfinite(self.test_error)):
             self.diverged = self.stopped = True
             return
-        self.curves.append(done, self.train_error, self.test_error)
+        self.curves.append(done, mean_errors)
         self.final_errors = mean_errors
         self.log(done, scores, task, {"loss/train_step": loss})  # the optimised cost, before the step
         if self.train_error < self.best["train_error"]:
@@ -544,8 +591,13 @@ class Run:
 
     def verdict(self) -> str:
         """The divergence rule's verdict: "diverged", "not diverged", or "too short to judge" for a
-        run that ends above its untrained error before rule 3 could have seen half its window."""
+        run that ends above its untrained error before rule 3 could have seen half its window; for a
+        run without early stop, its whole curve's (:func:`leakyrnn.curve_verdict.verdict`)."""
         window = self.config.divergence_window
+        if not self.config.early_stop:  # judged from the whole curve
+            curves = read_curves(self.logdir / "curves.csv")
+            return curve_verdict.verdict(curve_verdict.Curve(tuple(curves["epoch"]), tuple(curves["train_error"]),
+                                                             non_finite=self.diverged))
         if self.diverged:
             return "diverged"
         if window and self.best["worse_since"] is not None and self.epoch < window / 2:
@@ -628,8 +680,10 @@ def fit(config: TrainConfig, task: SequenceTask, logdir: str | Path, progress: b
 @torch.no_grad()
 def population_scores(population: Population, runs: list[Run], positions: list[int],
                       task: SequenceTask) -> list[dict]:
-    """:meth:`Run.scores` of the runs at ``positions``, in one batched call per mask and set (a mask that
-    only some runs have, such as group dropout's halves, scores those runs)."""
+    """The outputs and per-pattern errors (2.16) on both sets of the runs at ``positions``, for each
+    of their evaluation masks, in one batched call per mask and set (a mask that only some runs
+    have, such as group dropout's halves, scores those runs); and the averaged halves' where a run
+    has them (:func:`averaged_halves`)."""
     scores = [{} for _ in positions]
     suffixes = dict.fromkeys(suffix for position in positions for suffix in runs[position].evaluation_masks)
     for suffix in suffixes:
@@ -641,7 +695,8 @@ def population_scores(population: Population, runs: list[Run], positions: list[i
             errors = pattern_errors(outputs, targets.unsqueeze(1), task.dt)  # (K', B)
             for row, k in enumerate(members):
                 scores[k][split + suffix] = (outputs[:, row], errors[row])
-    return scores
+    return [{**score, **averaged_halves(score, task)} if runs[position].averages_halves else score
+            for position, score in zip(positions, scores)]
 
 
 def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list[str | Path],
@@ -690,6 +745,25 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
     return [run.finish(wall_time, len(runs)) for run in runs]
 
 
+def cost_scale(config: TrainConfig, patterns: int, steps: int, dt: float) -> float:
+    """What the mean over a step's ``patterns`` of (2.16) is multiplied by to give the cost the step
+    trains on (docs/figure8.md#readings): ``patterns`` for their sum, and 1 (dt Σ_k, as (2.16)),
+    1/dt (Σ_k) or 1/(steps·dt) (the mean over the ``steps`` time steps) over time."""
+    over_patterns = patterns if config.cost_patterns == "sum" else 1
+    over_time = {"dt": 1.0, "steps": 1 / dt, "mean": 1 / (steps * dt)}[config.cost_time]
+    return over_patterns * over_time
+
+
+def trained_costs(errors: torch.Tensor, configs: list[TrainConfig], steps: int, dt: float) -> torch.Tensor:
+    """Each network's cost for this step, (K,), from its patterns' errors (K, B) over ``steps`` time
+    steps: the mean over the patterns times :func:`cost_scale` (the mean alone where every scale is 1)."""
+    costs = errors.mean(dim=1)
+    scales = [cost_scale(config, errors.shape[1], steps, dt) for config in configs]
+    if all(scale == 1 for scale in scales):
+        return costs
+    return costs * costs.new_tensor(scales)
+
+
 def pattern_steps(task: SequenceTask, update: str) -> list[tuple]:
     """What each step of an epoch trains on, (inputs, targets, initial outputs): the whole training
     set at once, or with ``update="pattern"`` one pattern after another in their fixed order."""
@@ -721,7 +795,8 @@ def _train(runs: list[Run], population: Population, task: SequenceTask, objectiv
                 break
             connectivities = [connectivity_of[k] for k in running]
             outputs = population.outputs(running, inputs, initial, connectivities)
-            losses = objective(outputs, targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
+            losses = trained_costs(objective(outputs, targets.unsqueeze(1), task.dt),
+                                   [runs[k].config for k in running], inputs.shape[0], task.dt)  # (K,)
             population.backward(losses.sum())
             stepping, errors = [], []
             with contextlib.ExitStack() as frozen:

@@ -41,8 +41,9 @@ from leakyrnn.studies import run_study, split_study
 from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
 from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
-from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, UPDATES, TrainConfig,
-                               TrainingInterrupted, fit, fit_population, parse_dropout)
+from leakyrnn.training import (BIPED_DT, COST_PATTERNS, COST_TIMES, DROPOUT_EVALUATIONS, LOSSES, OPTIMIZERS,
+                               TASK_DEFAULTS, UPDATES, TrainConfig, TrainingInterrupted, fit, fit_population,
+                               parse_dropout)
 from biped.data import TARGETS
 from biped.task import biped_shape, biped_task
 
@@ -97,6 +98,13 @@ def dropout(text: str):
     return text
 
 
+def switch(text: str) -> bool:
+    """``on`` or ``off`` → True or False."""
+    if text not in ("on", "off"):
+        raise argparse.ArgumentTypeError(f"expected on or off, got {text!r}")
+    return text == "on"
+
+
 positive_float = number(float)
 positive_int = number(int)
 off = ("none", "inf", "off")
@@ -110,7 +118,7 @@ GRID_FLAGS = {
     "dropout": dropout, "clip_norm": number(float, none_words=off),
     "activation": choice(ACTIVATION_NAMES), "hidden": positive_int,
     "tau_min": positive_float, "grad_threshold": number(float, none_words=off), "grad_scale": positive_float,
-    "seed": number(int, 0, True),
+    "seed": number(int, 0, True), "cost_patterns": choice(COST_PATTERNS), "cost_time": choice(COST_TIMES),
 }
 HELP = {
     "lr": "the learning constant c", "optimizer": "gd (2.22)-(2.23), momentum (3.11), dbd (3.4)-(3.10), adam",
@@ -122,6 +130,10 @@ HELP = {
     "clip_norm": "Pascanu's parameter-gradient norm clipping; 'none' = off",
     "tau_min": "floor of the time constants (3.9)",
     "grad_threshold": "error-gradient normalisation (4.9) inside the backward; 'none' = off",
+    "cost_patterns": "the cost a step trains on over its patterns: the mean or the sum of (2.16) "
+                     "(docs/figure8.md#readings)",
+    "cost_time": "each pattern's cost over its time steps: dt Σ_k as (2.16), Σ_k without dt (steps), or "
+                 "the mean over the steps (docs/figure8.md#readings)",
     "grad_scale": "each step takes this times ∂E/∂W and ∂E/∂τ (chapter 4's candidate reading: dt, "
                   "the thesis's Δt entering (2.19) and e = ∂E/∂y both)",
 }
@@ -164,6 +176,11 @@ def parse_args(argv=None) -> argparse.Namespace:
             "diverged")
     setting("divergence_window", number(int, 0, True), "a run whose training error stays above the untrained "
             "network's for this many epochs has diverged (half of it at the run's end); 0: never")
+    setting("early_stop", switch, "on: stop a run by the divergence rules (docs/runs.md#divergence); off: every "
+            "run goes its whole length (a non-finite value still ends it) and is judged from its whole curve")
+    setting("dropout_eval", choice(DROPOUT_EVALUATIONS), "how a dropout run is scored: scaled (random "
+            "isolation with its hidden neurons' outgoing weights times 1 - p; groups with the hidden → output "
+            "weights halved) or full (the whole W as trained; docs/model.md#dropout)")
     setting("dtype", choice(("float64", "float32")))
     setting("device", str)
     setting("eval_every", positive_int)
