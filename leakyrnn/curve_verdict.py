@@ -10,8 +10,10 @@ evaluations of the run's last tenth of epochs (docs/judging.md#curves):
   limit, it stalls above its start);
 - **rose after learning**: not blown up, and every tail error is above ``ROSE`` × E_b: it lost
   at least half of its accuracy and did not get it back within the last tenth of its epochs;
-- **oscillates**: the tail's largest error is above ``SWING`` × its smallest: within the last
-  tenth the error at least doubles and falls back;
+- **oscillates**: the tail's largest error is above ``SWING`` × its smallest, and the swing
+  between them is above ``GAIN_SWING`` × (E₀ − E_b): within the last tenth the error at least
+  doubles and falls back, by a quarter of what the run had learned (a jitter of a run near
+  its best is not an oscillation; a run can blow up and oscillate both);
 - otherwise **stable**.
 
 A run is *unstable* when it blew up, rose after learning or oscillates.  It *reaches* an error
@@ -25,7 +27,8 @@ import math
 from dataclasses import dataclass
 
 ROSE = 2.0  # every tail error above this times the best: the run lost what it had learned
-SWING = 2.0  # the tail's largest error above this times its smallest: the run oscillates
+SWING = 2.0  # the tail's largest error above this times its smallest: the run oscillates …
+GAIN_SWING = 0.25  # … when the swing is also above this fraction of what the run learned (E₀ - E_b)
 TAIL = 0.1  # the tail: the evaluations of the last tenth of the run's epochs
 LEVEL = 0.2  # the error level of speed and convergence: this times the untrained error
 VERDICTS = ("blew up", "rose after learning", "oscillates", "stable")
@@ -39,6 +42,7 @@ class Curve:
     epochs: tuple[float, ...]
     errors: tuple[float, ...]
     non_finite: bool = False
+    untrained_error: float | None = None  # E₀ where the curve lacks its epoch-0 row (older runs)
 
     def __post_init__(self):
         if len(self.epochs) != len(self.errors):
@@ -47,6 +51,8 @@ class Curve:
 
     @property
     def untrained(self) -> float:
+        if self.untrained_error is not None:
+            return self.untrained_error
         return self.errors[0] if self.errors else math.nan
 
     @property
@@ -71,7 +77,7 @@ class Curve:
         """The curve cut after ``epoch`` (a run compared with a shorter one is judged over the same epochs)."""
         kept = [(t, e) for t, e in zip(self.epochs, self.errors) if t <= epoch]
         return Curve(tuple(t for t, _ in kept), tuple(e for _, e in kept),
-                     self.non_finite and epoch >= self.last_epoch)
+                     self.non_finite and epoch >= self.last_epoch, self.untrained_error)
 
     def reaches(self, level: float) -> float:
         """The first evaluated epoch whose error is at most ``level`` (inf: never)."""
@@ -88,7 +94,8 @@ def rose(curve: Curve) -> bool:
 
 def oscillates(curve: Curve) -> bool:
     tail = curve.tail()
-    return not blew_up(curve) and max(tail) > SWING * min(tail)
+    swing = max(tail, default=math.nan) - min(tail, default=math.nan)
+    return swing > (SWING - 1) * min(tail) and swing > GAIN_SWING * (curve.untrained - curve.best)
 
 
 def unstable(curve: Curve) -> bool:

@@ -20,6 +20,7 @@ import math
 import shlex
 import statistics
 import sys
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -323,40 +324,109 @@ def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Pat
     return "\n".join(lines), judged
 
 
-def summary_table(judged: dict[Study, list[Verdict] | str]) -> str:
-    """One line per claim: study, claim, ours, verdict."""
-    rows = ["| study | claim | ours | verdict |", "|---|---|---|---|"]
+def cause(verdict: Verdict, other: Verdict | None, other_label: str) -> str:
+    """Why a claim differs or is inconclusive, in a line with its evidence (docs/judging.md#causes):
+    the reading (its verdict changes under the other one), round-off (the seeds split), an open
+    comparison (inconclusive seeds), or genuine."""
+    if verdict.agrees:
+        return ""
+    if other is not None and other.outcome != verdict.outcome:
+        return f"reading: {other.outcome} under {other_label} ({other.count})"
+    if verdict.stopped:
+        return (f"stopped runs: in {verdict.stopped} of {verdict.seeds} seeds a run it compares was stopped "
+                "early by the divergence rules (whole runs: --early-stop off)")
+    if verdict.held and verdict.failed:
+        return f"round-off: the seeds split, {verdict.held} hold and {verdict.failed} fail"
+    open_ = verdict.seeds - verdict.held - verdict.failed
+    if open_:
+        return f"open: {open_} of {verdict.seeds} seeds compare a run that blew up or never reached the level"
+    where = f"; the same under {other_label}" if other is not None else ""
+    return f"genuine: it fails in {verdict.failed} of {verdict.seeds} seeds of whole runs{where}"
+
+
+def summary_table(judged: dict[Study, list[Verdict] | str], others: dict[Study, list[Verdict] | str] | None = None,
+                  other_label: str = "") -> str:
+    """One line per claim: study, claim, ours, verdict, and where it does not agree, its cause; with
+    ``others`` (the same claims under another reading) that verdict beside it."""
+    header = "| study | claim | ours | verdict |" + (f" under {other_label} |" if others else "") + " cause |"
+    rows = [header, "|---|---|---|---|" + ("---|" if others else "") + "---|"]
     for study, verdicts_of in judged.items():
+        theirs = (others or {}).get(study)
+        theirs = theirs if isinstance(theirs, list) and len(theirs) == len(verdicts_of) else None
         if isinstance(verdicts_of, str):
-            rows.append(f"| {study.source} | {study.claim[:80]}… | {verdicts_of} | — |")
+            rows.append(f"| {study.source} | {study.claim[:80]}… | {verdicts_of} | — |" + (" — |" if others else "")
+                        + " |")
             continue
-        for v in verdicts_of:
-            rows.append(f"| {study.source} | {v.claim} | {v.ours} | "
-                        f"{'agrees' if v.agrees else 'differs'} ({v.held} of {v.seeds} seeds) |")
+        for k, v in enumerate(verdicts_of):
+            other = theirs[k] if theirs else None
+            beside = (f" {other.outcome} ({other.count}) |" if other else " not run |") if others else ""
+            rows.append(f"| {study.source} | {v.claim} | {v.ours} | {v.outcome} ({v.count}) |{beside} "
+                        f"{cause(v, other, other_label)} |")
     return "\n".join(rows)
 
 
-def build(runs_dirs, out: Path, extra_sections: list[str] = (), pictures: bool = True, command: str = "") -> str:
-    """The whole document: the summary table of every claim, one section per study, then
+def headline(judged: dict, label: str, others: dict | None, other_label: str, calibrated: tuple[str, ...]) -> str:
+    """n of the chapter-3 claims agree (m differ, k inconclusive) under each reading."""
+    def count(verdicts_by_study) -> tuple[Counter, int]:
+        outcomes = Counter(v.outcome for study, vs in verdicts_by_study.items() if study.name.startswith("fig")
+                           and isinstance(vs, list) for v in vs)
+        return outcomes, sum(outcomes.values())
+
+    lines = []
+    for name, verdicts_by_study in ((label, judged), (other_label, others)):
+        if verdicts_by_study is None:
+            continue
+        outcomes, total = count(verdicts_by_study)
+        lines.append(f"**{outcomes['agrees']} of {total}** chapter-3 claims agree under {name} "
+                     f"({outcomes['differs']} differ, {outcomes['inconclusive']} inconclusive).")
+    if calibrated:
+        names = ", ".join(STUDIES[name].source for name in calibrated if name in STUDIES)
+        lines.append(f"{names} calibrated the reading ({label}; docs/figure8.md#readings): its claims are no "
+                     "independent evidence for it.")
+    return " ".join(lines)
+
+
+def judge_all(runs_dirs: list[Path]) -> dict[Study, list[Verdict] | str]:
+    """Every study's verdicts from the first of ``runs_dirs`` that holds its folder (no pictures, no text)."""
+    judged = {}
+    for study in STUDIES.values():
+        found = [d / study.name for d in runs_dirs if (d / study.name).is_dir()]
+        parts = {part: group_runs(read_runs(found[0] / part)) for part, _ in study.parts} if found else {}
+        ran = {part: groups for part, groups in parts.items() if groups}
+        judged[study] = verdicts(study, ran) if ran else "not run"
+    return judged
+
+
+def build(runs_dirs, out: Path, extra_sections: list[str] = (), pictures: bool = True, command: str = "",
+          label: str = "", other: Path | None = None, other_label: str = "",
+          calibrated: tuple[str, ...] = ()) -> str:
+    """The whole document: a headline, the summary table of every claim, one section per study, then
     ``extra_sections`` (the chapter-4 evidence); pictures go to ``<out's folder>/<out's stem>/``.
-    ``command`` is the command line that made it, quoted in its first paragraph."""
+    ``command`` is the command line that made it, quoted in its first paragraph.  ``label`` names the
+    reading of ``runs_dirs``; ``other`` holds the same studies under another reading (``other_label``),
+    judged beside it; ``calibrated`` names the studies that chose the reading."""
     runs_dirs = [Path(runs_dirs)] if isinstance(runs_dirs, (str, Path)) else [Path(d) for d in runs_dirs]
     doc_dir = out.parent
     picture_dir = doc_dir / out.stem
+    label = label or str(runs_dirs[0])
     sections, judged = [], {}
     for study in STUDIES.values():
         found = [d / study.name for d in runs_dirs if (d / study.name).is_dir()]
         text, judged[study] = study_section(study, found[0] if found else runs_dirs[0] / study.name,
                                             picture_dir, doc_dir, pictures)
         sections.append(text)
+    others = judge_all([other]) if other is not None else None
+    other_label = other_label or (str(other) if other is not None else "")
     head = ["# Reproducing the thesis", "",
             f"Generated by `{command or 'python -m leakyrnn.report'}` from the run folders of "
             "`python train.py --study NAME --logdir RUNS/NAME` (see `python train.py --study list`), "
             "whose summaries and curves docs/results keeps (`python bench/keep_results.py RUNS docs/results`). "
             "Means ± standard deviations are over the seeds listed; the thesis ran one network per "
-            "configuration. A claim agrees when it holds in more than half of the seeds "
-            "(leakyrnn/claims.py says what each test measures).", "",
-            "## Every claim", "", summary_table({s: v for s, v in judged.items() if v != []}), ""]
+            "configuration. A claim agrees when it holds in more than half of the seeds, differs when it "
+            "fails in more than half, and is inconclusive otherwise; docs/judging.md states every rule, "
+            "leakyrnn/claims.py applies them.", "",
+            headline(judged, label, others, other_label, calibrated), "",
+            "## Every claim", "", summary_table({s: v for s, v in judged.items() if v != []}, others, other_label), ""]
     return "\n".join(head + sections + list(extra_sections))
 
 
@@ -368,7 +438,16 @@ def main(argv=None) -> int:
     parser.add_argument("--include", type=Path, action="append", default=[],
                         help="a markdown file to insert after the introduction (generated evidence)")
     parser.add_argument("--no-pictures", action="store_true", help="write the text only (the pictures stay)")
+    parser.add_argument("--label", default="", help="the reading of RUNS_DIR's runs, in words (default: its path)")
+    parser.add_argument("--other", type=Path, default=None,
+                        help="a folder of the same studies under another reading, judged beside them")
+    parser.add_argument("--other-label", default="", help="that reading, in words (default: its path)")
+    parser.add_argument("--calibrated", action="append", default=[], metavar="STUDY",
+                        help="a study whose claims chose the reading (named in the headline)")
     args = parser.parse_args(argv)
+    if args.other is not None and not args.other.is_dir():
+        print(f"report: error: --other {args.other} is not a folder of study runs", file=sys.stderr)
+        return 2
     for runs_dir in args.runs_dirs:
         if not runs_dir.is_dir():
             print(f"report: error: {runs_dir} is not a folder of study runs", file=sys.stderr)
@@ -378,10 +457,16 @@ def main(argv=None) -> int:
     except (OSError, UnicodeDecodeError) as error:
         print(f"report: error: cannot read --include: {getattr(error, 'strerror', None) or error}", file=sys.stderr)
         return 2
+    options = [*(["--label", args.label] if args.label else []),
+               *(["--other", str(args.other)] if args.other else []),
+               *(["--other-label", args.other_label] if args.other_label else []),
+               *(item for name in args.calibrated for item in ("--calibrated", name))]
     command = shlex.join(["python", "-m", "leakyrnn.report", *map(str, args.runs_dirs),
-                          *(item for path in args.include for item in ("--include", str(path)))])
+                          *(item for path in args.include for item in ("--include", str(path))), *options])
     try:
-        text = build(args.runs_dirs, args.out, included, pictures=not args.no_pictures, command=command)
+        text = build(args.runs_dirs, args.out, included, pictures=not args.no_pictures, command=command,
+                     label=args.label, other=args.other, other_label=args.other_label,
+                     calibrated=tuple(args.calibrated))
         with atomic_writer(args.out) as file:
             file.write((text + "\n").encode())
     except ValueError as error:

@@ -3,7 +3,8 @@
 A study reproduces one figure or table of chapters 3 and 4: one or more comparison grids
 (*parts*), each a list of train.py flags, run one after another into ``<logdir>/<part>``
 (default logdir ``runs/studies/<NAME>``).  Any other flag given on the command line
-overrides the preset in every part (``--epochs 2000 --seed 0``).  Values are the thesis's,
+overrides the preset in every part (``--epochs 2000 --seed 0``).  Every run goes its whole
+length (``--early-stop off``) and is judged afterwards from its curve (docs/judging.md).  Values are the thesis's,
 from its text and captions; where it gives none (the epochs of chapter 3's figures, the
 seeds, the initial network) ``note`` says what was chosen.  ``python -m leakyrnn.report``
 turns the studies' folders into docs/reproduction.md.
@@ -55,8 +56,8 @@ class Study:
     def argv(self, part: str, overrides: list[str], logdir: Path) -> list[str]:
         """The train.py command line of one part: the preset, then the user's flags (which win)."""
         flags = dict(self.parts)[part]
-        preset = ["--task", self.task, "--epochs", str(self.epochs),
-                  "--seed", ",".join(map(str, self.seeds)), *flags]
+        preset = ["--task", self.task, "--epochs", str(self.epochs), "--seed", ",".join(map(str, self.seeds)),
+                  "--early-stop", "off", *flags]  # every run goes its whole length (docs/judging.md#curves)
         return preset + list(overrides) + ["--logdir", str(logdir / part)]
 
     def runs(self) -> int:
@@ -93,8 +94,8 @@ TABLE_NOTE = ("Tables 4.1-4.5 as docs/biped.md#network fixes the network (2-10-4
               "0.01`, docs/model.md#per-pattern-updates): one step per training pattern, dt entering the step "
               "twice, threshold 10 acting on the adjoint of e = y - d; under (2.16) as printed (one step per "
               "epoch) the linear and rectifier networks diverge at c = 0.1 and 1 in every seed within three "
-              "updates, against the thesis's stable linear rows. A run stops (*) when its error exceeds 10 "
-              "times its first error or is not finite.")
+              "updates, against the thesis's stable linear rows. Every run goes its whole length and is judged "
+              "from its curve (docs/judging.md#curves).")
 
 STUDIES = {study.name: study for study in (
     _chapter3("fig3.3", "Figure 3.3", "learning constant c ∈ {0.1, 0.3, 1, 3, 10}",

@@ -60,7 +60,7 @@ import io
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import PIL.Image
@@ -438,8 +438,8 @@ class Run:
     def _load(self, config: TrainConfig) -> None:
         path = self.logdir / "checkpoint.pt"
         state = load_checkpoint(path, kind=config.task, keys=CHECKPOINT_KEYS)
-        try:
-            same = TrainConfig.from_dict(state["config"]) == config
+        try:  # whether to stop early is no part of the run: a resume may change it
+            same = replace(TrainConfig.from_dict(state["config"]), early_stop=config.early_stop) == config
         except (TypeError, ValueError):
             same = False
         if not same:

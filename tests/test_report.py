@@ -34,7 +34,8 @@ def test_a_tiny_study_gets_its_picture_table_claim_and_verdict(runs_dir, tmp_pat
     assert [row.split(" | ")[0] for row in rows] == ["| lr=0.1", "| lr=0.3", "| lr=1", "| lr=3", "| lr=10"]
     assert all(" | 2 | " in row and " ± " in row for row in rows)  # two seeds: mean ± spread
     verdicts = [line for line in section.splitlines() if line.startswith("- **")]
-    assert len(verdicts) == 3 and all(v.startswith(("- **agrees**", "- **differs**")) for v in verdicts)
+    assert len(verdicts) == 3 and all(v.startswith(("- **agrees**", "- **differs**", "- **inconclusive**"))
+                                      for v in verdicts)
 
 
 def test_studies_without_folders_are_listed_as_not_run_with_their_cost(runs_dir, tmp_path):
@@ -71,7 +72,7 @@ def test_a_missing_folder_is_one_line_and_status_2(tmp_path, capsys):
 
 
 REGENERATE = ["docs/results", "--include", "docs/results/chapter4-evidence.md",  # docs/reproduction.md's command
-              "--include", "docs/results/chapter4-walk.md"]
+              "--include", "docs/results/chapter4-walk.md", "--label", "dt = 1, τ_min = 1 (stopped early)"]
 
 
 def test_the_committed_report_regenerates_from_the_committed_results(tmp_path, monkeypatch):

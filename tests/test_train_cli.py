@@ -111,7 +111,7 @@ def test_group_dropout_reports_each_half_and_both(tmp_path):
                        "--logdir", str(tmp_path / "run"), "--no-progress"]) == 0
     errors = json.loads((tmp_path / "run" / "summary.json").read_text())["final_errors"]
     assert set(errors) == {"train", "test", "train_upper_half", "test_upper_half",
-                           "train_lower_half", "test_lower_half"}
+                           "train_lower_half", "test_lower_half", "train_averaged", "test_averaged"}
     assert errors["test_upper_half"] != errors["test_lower_half"]
 
 
