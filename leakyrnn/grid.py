@@ -36,7 +36,8 @@ def label_of(varied: dict) -> str:
     return ", ".join(f"{name}={format_value(value)}" for name, value in varied.items()) or "run"
 
 
-MARKS = {"diverged": "*", "too short to judge": "?"}  # summary.json's verdict → the table's mark
+# summary.json's verdict → the table's mark (a run without early stop: its whole curve's, docs/judging.md#curves)
+MARKS = {"diverged": "*", "too short to judge": "?", "blew up": "†", "rose after learning": "†", "oscillates": "~"}
 
 
 def _format(value: float | None, mark: str) -> str:
@@ -75,7 +76,14 @@ def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, 
                     f"| {summary['epochs_run']} |")
     picture, table = out_dir / "comparison.png", out_dir / "table.md"
     draw_configurations(list(configurations.items()), title, picture, dpi=110)
-    note = "\n\n`*`: the run diverged (stopped early); its best errors are from before it did.\n"
+    verdicts = {result["summary"].get("verdict") for result in results}
+    note = "\n\n"
+    if "diverged" in verdicts or any(result["summary"]["diverged"] for result in results):
+        note += "`*`: the run diverged (stopped early); its best errors are from before it did.\n"
+    if verdicts & {"blew up", "rose after learning"}:
+        note += "`†`: by its whole curve the run blew up or rose after learning (docs/judging.md#curves).\n"
+    if "oscillates" in verdicts:
+        note += "`~`: by its whole curve the run oscillates (docs/judging.md#curves).\n"
     if any(result["summary"].get("verdict") == "too short to judge" for result in results):
         note += ("`?`: the run ends above its untrained error, too short for the divergence rule to judge "
                  "(it needs half of --divergence-window).\n")
