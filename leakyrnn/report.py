@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .checkpoint import atomic_writer, load_checkpoint
-from .claims import CHECKS, Verdict, close, number
+from .claims import CHECKS, Verdict, close, number, verdicts_of
 from .comparison_figure import draw_configurations
 from .studies import STUDIES, Study
 from .training import CHECKPOINT_KEYS, TrainConfig, read_curves
@@ -180,14 +180,14 @@ def _cell(group: Group, key: str) -> str:
 
 
 def study_table(groups: list[Group]) -> str:
-    rows = ["| configuration | seeds | final train | best train | final test | best test | diverged (*) | epochs |",
-            "|---|---|---|---|---|---|---|---|"]
+    rows = ["| configuration | seeds | final train | best train | final test | best test | stopped early (*) "
+            "| by the whole curve | epochs |", "|---|---|---|---|---|---|---|---|---|"]
     for group in groups:
         epochs = sorted({run.summary.get("epochs_run") for run in group.runs})
         rows.append(f"| {group.label} | {len(group.runs)} | {_cell(group, 'final_train_error')} "
                     f"| {_cell(group, 'best_train_error')} | {_cell(group, 'final_test_error')} "
                     f"| {_cell(group, 'best_test_error')} | {group.diverged}/{len(group.runs)} "
-                    f"| {', '.join(map(str, epochs))} |")
+                    f"| {verdicts_of(group)} | {', '.join(map(str, epochs))} |")
     return "\n".join(rows)
 
 
@@ -350,14 +350,14 @@ def summary_table(judged: dict[Study, list[Verdict] | str], others: dict[Study, 
     ``others`` (the same claims under another reading) that verdict beside it."""
     header = "| study | claim | ours | verdict |" + (f" under {other_label} |" if others else "") + " cause |"
     rows = [header, "|---|---|---|---|" + ("---|" if others else "") + "---|"]
-    for study, verdicts_of in judged.items():
+    for study, judged_of in judged.items():
         theirs = (others or {}).get(study)
-        theirs = theirs if isinstance(theirs, list) and len(theirs) == len(verdicts_of) else None
-        if isinstance(verdicts_of, str):
-            rows.append(f"| {study.source} | {study.claim[:80]}… | {verdicts_of} | — |" + (" — |" if others else "")
+        theirs = theirs if isinstance(theirs, list) and len(theirs) == len(judged_of) else None
+        if isinstance(judged_of, str):
+            rows.append(f"| {study.source} | {study.claim[:80]}… | {judged_of} | — |" + (" — |" if others else "")
                         + " |")
             continue
-        for k, v in enumerate(verdicts_of):
+        for k, v in enumerate(judged_of):
             other = theirs[k] if theirs else None
             beside = (f" {other.outcome} ({other.count}) |" if other else " not run |") if others else ""
             rows.append(f"| {study.source} | {v.claim} | {v.ours} | {v.outcome} ({v.count}) |{beside} "

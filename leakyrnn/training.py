@@ -193,7 +193,12 @@ BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data
 # constant posture, score 1.22 / 1.28 (training / test); that constant scores 1.18 / 1.24 on 5 s of our data
 # and 2.28 / 2.39 on 10 s (docs/reproduction.md, "The chapter-4 mismatch").
 CHAPTER4_SECONDS = 5.0
-TASK_DEFAULTS = {"figure8": {"tau_min": 1.0}, "figure8_single": {"tau_min": 1.0},
+# The figure 8's readings of what the thesis leaves open (docs/figure8.md#readings): the time step, the τ floor
+# and the scale of the trained cost.  DEFAULT_READING is train.py's; the others are named alternatives
+# (``train.py --reading NAME``).
+FIGURE8_READINGS = {"dt1": {"dt": 1.0, "tau_min": 1.0, "cost_patterns": "mean", "cost_time": "dt"}}
+DEFAULT_READING = "dt1"
+TASK_DEFAULTS = {"figure8": FIGURE8_READINGS[DEFAULT_READING], "figure8_single": FIGURE8_READINGS[DEFAULT_READING],
                  "biped": {"dt": BIPED_DT, "hidden": 10, "activation": "relu", "lr": 0.01,
                            "grad_threshold": 10.0, "plot_every": 5000, "seconds": CHAPTER4_SECONDS}}
 

@@ -41,8 +41,8 @@ from leakyrnn.studies import run_study, split_study
 from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
 from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
-from leakyrnn.training import (BIPED_DT, COST_PATTERNS, COST_TIMES, DROPOUT_EVALUATIONS, LOSSES, OPTIMIZERS,
-                               TASK_DEFAULTS, UPDATES, TrainConfig, TrainingInterrupted, fit, fit_population,
+from leakyrnn.training import (BIPED_DT, COST_PATTERNS, COST_TIMES, DEFAULT_READING, DROPOUT_EVALUATIONS,
+                               FIGURE8_READINGS, LOSSES, OPTIMIZERS, TASK_DEFAULTS, UPDATES, TrainConfig, TrainingInterrupted, fit, fit_population,
                                parse_dropout)
 from biped.data import TARGETS
 from biped.task import biped_shape, biped_task
@@ -176,6 +176,12 @@ def parse_args(argv=None) -> argparse.Namespace:
             "diverged")
     setting("divergence_window", number(int, 0, True), "a run whose training error stays above the untrained "
             "network's for this many epochs has diverged (half of it at the run's end); 0: never")
+    parser.add_argument("--reading", choices=tuple(FIGURE8_READINGS), default=None,
+                        help="the figure 8's time step, τ floor and cost scale as one named reading of what the "
+                             "thesis leaves open (docs/figure8.md#readings); flags given beside it override it "
+                             f"(default {DEFAULT_READING}: " + ", ".join(
+                                 f"--{k.replace('_', '-')} {v}" for k, v in FIGURE8_READINGS[DEFAULT_READING].items())
+                             + ")")
     setting("early_stop", switch, "on: stop a run by the divergence rules (docs/runs.md#divergence); off: every "
             "run goes its whole length (a non-finite value still ends it) and is judged from its whole curve")
     setting("dropout_eval", choice(DROPOUT_EVALUATIONS), "how a dropout run is scored: scaled (random "
@@ -248,7 +254,17 @@ def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]
     varied = {name: values for name, values in given.items() if len(values) > 1}
     shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
               if getattr(args, f.name, None) is not None and f.name not in GRID_FLAGS and f.name != "task"}
-    return TrainConfig.for_task(args.task, **shared, **single), varied
+    return TrainConfig.for_task(args.task, **reading(args), **shared, **single), varied
+
+
+def reading(args: argparse.Namespace) -> dict:
+    """The settings of ``--reading NAME`` (the figure 8's, docs/figure8.md#readings), which flags given
+    beside it override."""
+    if args.reading is None:
+        return {}
+    if not args.task.startswith("figure8"):
+        raise ValueError(f"--reading {args.reading} is a reading of the figure 8; --task {args.task} has none")
+    return FIGURE8_READINGS[args.reading]
 
 
 def run_name(config: TrainConfig) -> str:
