@@ -2,18 +2,24 @@
 
 One colour per configuration, its seeds as a band from the lowest to the highest seed around
 their mean (one seed: its line), the legend outside the axes, so that a grid of 24
-configurations over 4 seeds stays readable.  A grid's ``comparison.png`` (:mod:`leakyrnn.grid`)
-and the report's study pictures (:mod:`leakyrnn.report`) are both drawn here.
+configurations over 4 seeds stays readable.  The mean and the band run only over the epochs where
+every seed has a value; beyond, where a seed stopped early, each surviving seed is drawn thinly in
+the configuration's colour (:class:`SeedBand`).  A grid's ``comparison.png`` (:mod:`leakyrnn.grid`),
+the report's study pictures (:mod:`leakyrnn.report`) and the Tables 4.1-4.3 grid of panels
+(:mod:`leakyrnn.tables_figure`) are all drawn with :func:`draw_band`.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
+from dataclasses import dataclass
 from pathlib import Path
 
 from .checkpoint import atomic_writer
 
 SPLITS = (("train_error", "training"), ("test_error", "test"))
+SEEDS_NOTE = "seeds: mean, band min-max;\nthin: those that run on"  # the legend's title where seeds are pooled
 
 
 def colours(count: int) -> list:
@@ -27,20 +33,49 @@ def colours(count: int) -> list:
     return [colormaps["hsv"](i / count) for i in range(count)]
 
 
-def seed_band(curves: list[dict], key: str) -> tuple[list, list, list, list]:
-    """(epochs, lowest, mean, highest) over the seeds' ``curves`` (curves.csv as read by
-    :func:`leakyrnn.training.read_curves`) at every evaluated epoch; a seed that stopped early
-    leaves the band there and the others carry it on.  Epoch 0 (the untrained network, which
-    runs written before it was logged lack) only where every seed has it."""
-    by_epoch: dict[int, list[float]] = {}
+@dataclass
+class SeedBand:
+    """A configuration's seeds on one error: over ``epochs``, where every seed has a value, their
+    ``low``est, ``mean`` and ``high``est; ``tails`` the (epochs, values) of each seed that goes on
+    after the first seed ends, from that epoch on (empty where all seeds end together)."""
+
+    epochs: list
+    low: list
+    mean: list
+    high: list
+    tails: list
+
+
+def seed_band(curves: list[dict], key: str) -> SeedBand:
+    """The :class:`SeedBand` of the seeds' ``curves`` (curves.csv as read by
+    :func:`leakyrnn.training.read_curves`) on ``key``.  A seed has a value at an epoch where its
+    ``key`` is finite; it ends at its last one.  Epoch 0 (the untrained network, which runs written
+    before it was logged lack) counts only where every seed has it."""
     untrained = all(curve["epoch"][:1] == [0] for curve in curves)
-    for curve in curves:
-        for epoch, value in zip(curve["epoch"], curve[key]):
-            if epoch or untrained:
-                by_epoch.setdefault(int(epoch), []).append(value)
-    epochs = sorted(by_epoch)
-    return (epochs, [min(by_epoch[e]) for e in epochs], [statistics.fmean(by_epoch[e]) for e in epochs],
-            [max(by_epoch[e]) for e in epochs])
+    seeds = [{int(epoch): value for epoch, value in zip(curve["epoch"], curve[key])
+              if (epoch or untrained) and math.isfinite(value)} for curve in curves]
+    seeds = [points for points in seeds if points]
+    if not seeds:
+        return SeedBand([], [], [], [], [])
+    end = min(max(points) for points in seeds)
+    epochs = sorted(epoch for epoch in seeds[0] if epoch <= end and all(epoch in points for points in seeds))
+    values = [[points[epoch] for points in seeds] for epoch in epochs]
+    tails = [([e for e in sorted(points) if e >= end], [points[e] for e in sorted(points) if e >= end])
+             for points in seeds if max(points) > end]
+    return SeedBand(epochs, [min(v) for v in values], [statistics.fmean(v) for v in values],
+                    [max(v) for v in values], tails)
+
+
+def draw_band(axis, curves: list[dict], key: str, colour, label: str) -> None:
+    """Draw the seeds' ``curves`` on ``key`` into ``axis`` in ``colour``: the mean labelled
+    ``label`` with the band from the lowest to the highest seed (one seed: its line), then each
+    seed that outlives another as a thin line (:func:`seed_band`)."""
+    band = seed_band(curves, key)
+    axis.plot(band.epochs, band.mean, color=colour, linewidth=1.2, label=label)
+    if len(curves) > 1:
+        axis.fill_between(band.epochs, band.low, band.high, color=colour, alpha=0.18, linewidth=0)
+    for epochs, values in band.tails:
+        axis.plot(epochs, values, color=colour, linewidth=0.6, alpha=0.8)
 
 
 def draw_configurations(configurations: list[tuple[str, list[dict]]], title: str, path: Path,
@@ -53,21 +88,18 @@ def draw_configurations(configurations: list[tuple[str, list[dict]]], title: str
     figure = Figure(figsize=(11 + 2.5 * columns, max(4.8, 1.5 + 0.17 * rows)), layout="constrained")
     axes = figure.subplots(1, 2, sharey=True)
     for colour, (label, curves) in zip(colours(len(configurations)), configurations):
+        seeds = f" ({len(curves)} seeds)" if len(curves) > 1 else ""
         for axis, (key, _) in zip(axes, SPLITS):
-            epochs, low, mean, high = seed_band(curves, key)
-            seeds = f" ({len(curves)} seeds)" if len(curves) > 1 else ""
-            axis.plot(epochs, mean, color=colour, linewidth=1.2, label=label + seeds)
-            if len(curves) > 1:
-                axis.fill_between(epochs, low, high, color=colour, alpha=0.18, linewidth=0)
+            draw_band(axis, curves, key, colour, label + seeds)
     for axis, (_, name) in zip(axes, SPLITS):
         axis.set_title(f"{name} error (2.16)")
         axis.set_xlabel("epoch")
         axis.set_yscale("log")
         axis.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("mean error per pattern" + (" (seeds: mean, band min-max)"
-                                                   if any(len(c) > 1 for _, c in configurations) else ""))
+    axes[0].set_ylabel("mean error per pattern")
     handles, labels = axes[0].get_legend_handles_labels()
-    figure.legend(handles, labels, loc="outside right upper", fontsize=7, ncols=columns)
+    figure.legend(handles, labels, loc="outside right upper", fontsize=7, ncols=columns, title_fontsize=7,
+                  title=SEEDS_NOTE if any(len(c) > 1 for _, c in configurations) else None)
     figure.suptitle(title)
     with atomic_writer(path) as file:  # a temporary file, then a rename: never a torn picture
         figure.savefig(file, dpi=dpi, format="png")
