@@ -15,7 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("leakyrnn", "biped")
 APPLICATIONS = ("leakyrnn.commands", "leakyrnn.studies", "leakyrnn.grid", "leakyrnn.report", "leakyrnn.claims",
-                "leakyrnn.comparison_figure", "leakyrnn.cli")
+                "leakyrnn.comparison_figure", "leakyrnn.tables_figure", "leakyrnn.cli")
 
 
 def modules() -> dict[str, Path]:
