@@ -26,14 +26,14 @@ def draw_tables(groups: list, path: Path, title: str, dpi: int = 90) -> Path:
     from matplotlib.figure import Figure  # here, not at import: it costs a second of every command's start-up
 
     rates = sorted({group.settings["lr"] for group in groups})
-    colour = dict(zip(rates, colours(len(rates))))
+    colour, name = dict(zip(rates, colours(len(rates)))), {c: f"c = {c:g}" for c in rates}
     figure = Figure(figsize=(12.5, 6.2), layout="constrained")
     axes = figure.subplots(len(THRESHOLDS), len(ACTIVATIONS), sharex=True, sharey=True)
     for group in groups:
         row = [t for t, _ in THRESHOLDS].index(group.settings["grad_threshold"])
         column = [a for a, _ in ACTIVATIONS].index(group.settings["activation"])
         c = group.settings["lr"]
-        draw_band(axes[row][column], [run.curves for run in group.runs], "train_error", colour[c], f"c = {c:g}")
+        draw_band(axes[row][column], [run.curves for run in group.runs], "train_error", colour[c], name[c])
     for row, (_, threshold) in enumerate(THRESHOLDS):
         axes[row][0].set_ylabel(f"{threshold}\ntraining error (2.16)")
         for column, (_, activation) in enumerate(ACTIVATIONS):
@@ -45,8 +45,8 @@ def draw_tables(groups: list, path: Path, title: str, dpi: int = 90) -> Path:
             if row == len(THRESHOLDS) - 1:
                 axis.set_xlabel("epoch")
     handles = {label: handle for axis in axes.flat for handle, label in zip(*axis.get_legend_handles_labels())}
-    figure.legend(handles.values(), handles.keys(), loc="outside right upper", fontsize=8, title=SEEDS_NOTE,
-                  title_fontsize=7)
+    figure.legend([handles[name[c]] for c in rates], [name[c] for c in rates], loc="outside right upper", fontsize=8,
+                  title=SEEDS_NOTE, title_fontsize=7)
     figure.suptitle(title)
     with atomic_writer(path) as file:  # a temporary file, then a rename: never a torn picture
         figure.savefig(file, dpi=dpi, format="png")
