@@ -28,6 +28,7 @@ from .checkpoint import atomic_writer, load_checkpoint
 from .claims import CHECKS, Verdict, close, number, verdicts_of
 from .comparison_figure import draw_configurations
 from .studies import STUDIES, Study
+from .tables_figure import draw_tables
 from .training import CHECKPOINT_KEYS, TrainConfig, read_curves
 
 # Thesis Tables 4.1-4.5: activation → threshold ("inf" / "10") → c → (train, test, diverged).
@@ -297,13 +298,19 @@ def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Pat
               f"Training wall time: {sum(wall_time(read_runs(study_dir / p)) for p in ran):.0f} s "
               f"(populations on 2 cores; the sum of each population's wall time).", "", study.note, ""]
     for part, groups in ran.items():
-        picture = picture_dir / f"{study.name}-{part}.png"
-        if pictures:
-            draw(groups, f"{study.source}: {part}", picture)
-        lines += [f"### part `{part}`", "", f"![{study.source} {part}]({picture.relative_to(doc_dir)})", "",
-                  study_table(groups), ""]
+        lines += [f"### part `{part}`", ""]
+        if not study.name.startswith("table"):  # the Tables are drawn as one grid of panels below
+            picture = picture_dir / f"{study.name}-{part}.png"
+            if pictures:
+                draw(groups, f"{study.source}: {part}", picture)
+            lines += [f"![{study.source} {part}]({picture.relative_to(doc_dir)})", ""]
+        lines += [study_table(groups), ""]
     if study.name.startswith("table"):
         groups = [g for gs in ran.values() for g in gs]
+        picture = picture_dir / f"{study.name}-grid.png"
+        if pictures:
+            draw_tables(groups, picture, f"{study.source}: training error (2.16) by threshold and activation")
+        lines += [f"![{study.source} by threshold and activation]({picture.relative_to(doc_dir)})", ""]
         for name, target in TABLE_STUDY.items():
             if target == study.name:
                 lines += [f"### {name} beside ours (train / test, mean over the seeds; `*` stopped, with its "
