@@ -1,6 +1,6 @@
 """Train leaky-integrator networks: the front door of ``leakyrnn-train`` in a checkout.
 
-    python train.py --help          # the same as leakyrnn-train --help (leakyrnn/commands/train.py)
+    python train.py --help          # the same as leakyrnn-train --help (thesis/commands/train.py)
 """
 
 import signal
@@ -8,7 +8,7 @@ import sys
 
 if __name__ == "__main__":
     try:
-        from leakyrnn.commands.train import main
+        from thesis.commands.train import main
     except KeyboardInterrupt:  # Ctrl-C while the libraries load
         print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
         sys.exit(130)

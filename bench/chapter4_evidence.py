@@ -1,7 +1,7 @@
 """The chapter-4 mismatch evidence as markdown, generated from the data and the experiments' run folders.
 
     python bench/chapter4_evidence.py ~/leakyrnn-runs/rep [--pictures docs/reproduction] > ~/leakyrnn-runs/rep/evidence.md
-    python -m leakyrnn.report RUNS... --include ~/leakyrnn-runs/rep/evidence.md
+    python -m thesis.report RUNS... --include ~/leakyrnn-runs/rep/evidence.md
 
 1. The error of the best constant posture (each pattern's mean angles) against the length of the
    sequences, beside the c = 0.001 rows of Tables 4.1-4.5 (a network that has learnt only the posture).
@@ -21,7 +21,7 @@ import math
 import statistics
 
 from biped.task import biped_task
-from leakyrnn.report import THESIS_TABLES, Run, group_runs, read_runs, study_table
+from thesis.report import THESIS_TABLES, Run, group_runs, read_runs, study_table
 from leakyrnn.training import read_curves
 
 THESIS_PLATEAU = "Tables 4.1-4.5, c = 0.001: 1.212-1.245 (training) / 1.273-1.307 (test)"

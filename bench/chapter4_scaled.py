@@ -17,7 +17,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from biped import task  # noqa: E402
-from leakyrnn.commands import train  # noqa: E402
+from thesis.commands import train  # noqa: E402
 from leakyrnn import training  # noqa: E402
 from leakyrnn.loss import pattern_errors  # noqa: E402
 

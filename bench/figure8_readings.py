@@ -21,9 +21,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from leakyrnn.claims import curve_of  # noqa: E402
+from thesis.claims import curve_of  # noqa: E402
 from leakyrnn.curve_verdict import unstable, verdict  # noqa: E402
-from leakyrnn.report import read_runs  # noqa: E402
+from thesis.report import read_runs  # noqa: E402
 
 TRAINABLE = (0.1, 0.3, 1.0, 3.0)
 OSCILLATES = 10.0

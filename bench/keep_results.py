@@ -10,7 +10,7 @@ runs.  Each file is written through a temporary file and a rename; nothing else 
 touched.
 
     python bench/keep_results.py ~/leakyrnn-runs/ch3 docs/results
-    python -m leakyrnn.report docs/results --out docs/reproduction.md
+    python -m thesis.report docs/results --out docs/reproduction.md
 """
 
 from __future__ import annotations

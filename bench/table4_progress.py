@@ -7,8 +7,8 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from leakyrnn.report import THESIS_TABLES, _C
-from leakyrnn.studies import STUDIES
+from thesis.report import THESIS_TABLES, _C
+from thesis.studies import STUDIES
 from leakyrnn.training import read_curves
 
 TABLE_OF = {"scaled_sigmoid": "Table 4.1", "linear": "Table 4.2", "relu": "Table 4.3"}

@@ -7,7 +7,6 @@
 - ``biped.data``: ``walking_data``, the filtered, decimated training and test angles (docs/biped.md#training-data).
 - ``biped.closed_loop``: PD-driven walkers following reference angles, e.g. a trained network's (docs/biped.md#closed-loop).
 - ``biped.feedback``: the same walkers driven by a controller that senses the body at 100 Hz (docs/biped.md#feedback).
-- ``biped.robustness``: the CPG against a network under kicks, slopes, payloads and ground stiffnesses.
 """
 from .body import BodyParams, BodyState, body_derivative, initial_state, step
 from .cpg import CPGParams, WalkerState, walker_step

@@ -3,6 +3,8 @@
 import pytest
 import torch
 
+from leakyrnn import kernels
+
 
 @pytest.fixture(scope="module")
 def one_torch_thread():
@@ -13,3 +15,11 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(params=[True, False], ids=["kernel", "torch loop"])
+def kernel(request):
+    """Each test twice: through the compiled kernels and through the plain torch loops."""
+    previous = kernels.set_enabled(request.param)
+    yield request.param
+    kernels.set_enabled(previous)

@@ -17,8 +17,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train  # noqa: E402
-from leakyrnn.commands import walk  # noqa: E402
+from thesis.commands import train  # noqa: E402
+from thesis.commands import walk  # noqa: E402
 from biped import simulate_walkers  # noqa: E402
 from leakyrnn import LeakyRNN  # noqa: E402
 from leakyrnn.optim import DeltaBarDelta, Momentum  # noqa: E402

@@ -6,9 +6,8 @@ import pytest
 import torch
 
 from leakyrnn import get_activation, kernels, leaky_integrator
+from problems import ACTIVATIONS, DOUBLE
 
-DOUBLE = torch.float64
-ACTIVATIONS = [("sigmoid", None), ("scaled_sigmoid", 3.0), ("linear", 0.5), ("relu", None)]
 K, N, N_INPUT, BATCH, STEPS, OUTPUT_START = 3, 7, 2, 4, 15, 5
 
 

@@ -6,9 +6,9 @@ import pytest
 import torch
 from torch.func import functional_call
 
-from leakyrnn import SAFE_GLOBALS, LeakyRNN, LeakyRNNCell, kernels
+from leakyrnn import SAFE_GLOBALS, LeakyRNN, LeakyRNNCell
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 TOLERANCE = {torch.float64: dict(rtol=1e-12, atol=1e-13), torch.float32: dict(rtol=2e-5, atol=2e-6)}
 
 
@@ -32,12 +32,6 @@ def _cell_loop(cell, inputs, y0):
         outputs.append(y[..., cell.network.output_slice])
     return torch.stack(outputs), y
 
-
-@pytest.fixture(params=[True, False], ids=["kernel", "torch loop"])
-def kernel(request):
-    previous = kernels.set_enabled(request.param)
-    yield request.param
-    kernels.set_enabled(previous)
 
 
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])

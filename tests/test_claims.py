@@ -1,4 +1,4 @@
-"""Each chapter-3 claim's verdict (leakyrnn/claims.py) on small synthetic runs: data made to
+"""Each chapter-3 claim's verdict (thesis/claims.py) on small synthetic runs: data made to
 agree and data made to differ, over four seeds; and each rule of docs/judging.md#claims on a
 case made to trip it (a jittering run, a speed claim whose slower run ends lower, a compared run
 that blew up, an even split, runs of unequal length)."""

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from leakyrnn.comparison_figure import draw_band, draw_configurations, seed_band
+from thesis.comparison_figure import draw_band, draw_configurations, seed_band
 
 
 def _curve(epochs, values):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train  # noqa: E402
+from thesis.commands import train  # noqa: E402
 
 GRID = ["--epochs", "12", "--lr", "0.1,0.3,1", "--eval-every", "4", "--plot-every", "0", "--no-progress"]
 

@@ -25,7 +25,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from leakyrnn import checkpoint, grid, training  # noqa: E402
-from leakyrnn.commands import train  # noqa: E402
+from thesis.commands import train  # noqa: E402
 
 # lr = 10 diverges at epoch 45 (rule 3), after its checkpoint at 40; lr = 0.3 learns to the end.
 FLAGS = ["--epochs", "80", "--lr", "0.3,10", "--divergence-window", "40", "--eval-every", "5",

@@ -1,4 +1,4 @@
-"""python -m biped.finetune end to end on a tiny budget: two generations, two u0, one second of walking."""
+"""python -m thesis.finetune end to end on a tiny budget: two generations, two u0, one second of walking."""
 
 import csv
 import json

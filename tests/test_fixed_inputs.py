@@ -11,8 +11,8 @@ from leakyrnn.functional import leaky_integrator
 from leakyrnn.legacy import upgrade_optimizer_state_
 from leakyrnn.network import effective_tau, effective_weight
 from leakyrnn.reference import leaky_integrator_autograd
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 WALKER = "biped/networks/walker.pt"
 
 

@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from leakyrnn import LeakyRNN, get_activation, leaky_integrator
+from leakyrnn.activations import ACTIVATION_NAMES as ACTIVATIONS
 from leakyrnn.functional import adjoint_recursion, euler_forward
 from leakyrnn.reference import leaky_integrator_autograd
+from problems import DOUBLE
 
-ACTIVATIONS = ["sigmoid", "scaled_sigmoid", "linear", "relu"]
-DOUBLE = torch.float64
 
 
 def random_problem(activation, n_input=2, n=6, batch=3, steps=5, seed=0):

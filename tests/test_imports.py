@@ -1,9 +1,10 @@
-"""The import structure, read from the source: no circle among the modules of ``leakyrnn`` and ``biped``,
-and no import from the library into the applications.
+"""The import structure, read from the source: three floors and no circle.
 
-The library is ``leakyrnn`` less its application modules (APPLICATIONS: the command-line tools, the
-thesis's studies, grids, the report and the CLI helpers); the applications are those and ``biped``.
-Every import counts, also one inside a function: a lazy import that closes a circle is still a circle.
+The library ``leakyrnn`` (the network, its kernels, losses, optimizers, tasks, the training loop)
+stands on the ground floor and imports neither of the others.  The simulator ``biped`` stands on it
+and imports only the library.  The thesis's applications, ``thesis`` (the command-line tools, studies,
+claims, report, grids, fine-tuning and robustness), stand on top and import both.  Every import counts,
+also one inside a function: a lazy import that closes a circle is still a circle.
 """
 
 import ast
@@ -13,14 +14,12 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("leakyrnn", "biped")
-APPLICATIONS = ("leakyrnn.commands", "leakyrnn.studies", "leakyrnn.grid", "leakyrnn.report", "leakyrnn.claims",
-                "leakyrnn.comparison_figure", "leakyrnn.tables_figure", "leakyrnn.cli")
+FLOORS = ("leakyrnn", "biped", "thesis")  # ground floor first: a package imports only those below it or itself
 
 
 def modules() -> dict[str, Path]:
     found = {}
-    for package in PACKAGES:
+    for package in FLOORS:
         for path in (ROOT / package).rglob("*.py"):
             parts = path.relative_to(ROOT).with_suffix("").parts
             found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
@@ -28,7 +27,7 @@ def modules() -> dict[str, Path]:
 
 
 def import_graph() -> dict[str, set[str]]:
-    """Each module of PACKAGES → the modules of PACKAGES it imports (a name imported from a package is
+    """Each module of FLOORS → the modules of FLOORS it imports (a name imported from a package is
     the submodule of that name where there is one, else the package)."""
     known = modules()
 
@@ -56,8 +55,8 @@ def import_graph() -> dict[str, set[str]]:
     return graph
 
 
-def is_application(module: str) -> bool:
-    return module.split(".")[0] == "biped" or any(module == app or module.startswith(app + ".") for app in APPLICATIONS)
+def floor(module: str) -> int:
+    return FLOORS.index(module.split(".")[0])
 
 
 def circles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -102,15 +101,16 @@ def test_no_import_circle():
     assert circles(import_graph()) == []
 
 
-def test_the_library_imports_no_application():
+def test_each_package_imports_only_the_floors_below_it():
     arrows = [f"{module} -> {target}" for module, targets in sorted(import_graph().items())
-              if not is_application(module) for target in sorted(targets) if is_application(target)]
+              for target in sorted(targets) if floor(target) > floor(module)]
     assert arrows == []
+    assert floor("thesis.report") > floor("biped.body") > floor("leakyrnn.network")
 
 
 def test_walk_py_loads_neither_training_nor_tensorboard():
-    code = ("import sys, leakyrnn.commands.walk; "
-            "print(sorted(m for m in sys.modules if m in ('leakyrnn.training', 'leakyrnn.grid', 'leakyrnn.tensorboard') "
+    code = ("import sys, thesis.commands.walk; "
+            "print(sorted(m for m in sys.modules if m in ('leakyrnn.training', 'thesis.grid', 'leakyrnn.tensorboard') "
             "or m.split('.')[0] == 'tensorboard' or m.startswith('torch.utils.tensorboard')))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                             env={**os.environ, "PYTHONPATH": str(ROOT)})

@@ -18,7 +18,7 @@ def test_the_wheel_installs_the_library_the_walker_and_both_commands(tmp_path):
                     str(ROOT)], check=True, cwd=tmp_path)
     (wheel,) = wheels.glob("leakyrnn-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    assert "biped/networks/walker.pt" in names and "leakyrnn/commands/train.py" in names
+    assert "biped/networks/walker.pt" in names and "thesis/commands/train.py" in names
     assert not any(name.startswith(("tests/", "bench/")) or name in ("train.py", "walk.py") for name in names)
 
     # A fresh environment without pip of its own; torch and the other dependencies are
@@ -40,7 +40,7 @@ def test_the_wheel_installs_the_library_the_walker_and_both_commands(tmp_path):
     # The library comes from the installed package, and so does the bundled walker, which loads (walking
     # it would first compile the biped's numba loops anew in this place: tests/test_walk_cli.py walks it).
     where = subprocess.run([python, "-c", "import leakyrnn, biped; print(leakyrnn.__file__, biped.__file__); "
-                            "from leakyrnn.commands.walk import BUNDLED_NETWORK as path; "
+                            "from thesis.commands.walk import BUNDLED_NETWORK as path; "
                             "from biped.closed_loop import load_network; load_network(path); print(path)"],
                            capture_output=True, text=True, cwd=work, env=environment)
     assert where.returncode == 0, where.stderr

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from leakyrnn import functional, kernels, leaky_integrator
-from leakyrnn.activations import Activation, get_activation
+from leakyrnn.activations import ACTIVATION_NAMES, Activation, get_activation
 from leakyrnn.reference import leaky_integrator_autograd
 
 pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba is not installed")
@@ -16,6 +16,10 @@ pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba is not in
 ACTIVATIONS = [("sigmoid", None), ("scaled_sigmoid", 3.0), ("scaled_sigmoid", 0.7),
                ("linear", 1.0), ("linear", 0.4), ("relu", None)]
 RTOL = 1e-13
+
+
+def test_every_built_in_activation_has_a_kernel_case():
+    assert {name for name, _ in ACTIVATIONS} == set(ACTIVATION_NAMES)
 
 
 def _problem(seed, dtype=torch.float64, steps=None, batch=None, n=None, n_input=None,

@@ -5,8 +5,8 @@ import torch
 
 from leakyrnn import kernels
 from leakyrnn.loss import SquaredErrors, pattern_errors
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 
 
 def _torch_errors(outputs, targets, dt):

@@ -10,10 +10,10 @@ import pytest
 import torch
 
 from leakyrnn import SAFE_GLOBALS, LeakyRNN
-from leakyrnn.activations import get_activation
+from leakyrnn.activations import ACTIVATION_NAMES, get_activation
 from leakyrnn.tau_floor import TimeConstants
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 
 
 def make(**kwargs):
@@ -161,6 +161,11 @@ ACTIVATIONS = {
     "relu": "relu",
     "a user pair": (user_sigma, user_sigma_derivative),
 }
+
+
+def test_every_built_in_activation_has_a_case():
+    named = {get_activation(spec).name for spec in ACTIVATIONS.values()}
+    assert set(ACTIVATION_NAMES) <= named
 
 
 @pytest.mark.parametrize("activation", ACTIVATIONS.values(), ids=ACTIVATIONS.keys())

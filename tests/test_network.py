@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from leakyrnn import LeakyRNN
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 
 
 def make(**kwargs):

@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 from leakyrnn import LeakyRNN, get_activation, leaky_integrator
 from leakyrnn.dropout import RandomIsolation, keep_frozen
 from leakyrnn.reference import leaky_integrator_autograd
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 problems = st.fixed_dictionaries({
     "n_input": st.integers(0, 3), "n": st.integers(1, 7), "batch": st.integers(1, 4),
     "steps": st.integers(1, 9), "dt": st.floats(0.05, 1.0),

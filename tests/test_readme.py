@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from leakyrnn import LeakyRNN  # noqa: E402
-from leakyrnn.commands import train, walk  # noqa: E402
+from thesis.commands import train, walk  # noqa: E402
 
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 FIGURE8 = (ROOT / "docs" / "figure8.md").read_text(encoding="utf-8")

@@ -8,9 +8,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train  # noqa: E402
+from thesis.commands import train  # noqa: E402
 from leakyrnn import report  # noqa: E402
-from leakyrnn.studies import STUDIES  # noqa: E402
+from thesis.studies import STUDIES  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -34,7 +34,7 @@ def checkpoint_epoch(path: Path) -> int:
 # The victim is a real train.py process, killed with SIGKILL; its resumption and the uninterrupted run
 # are train.main(argv) in this process, which is what train.py runs.
 sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train as train_py  # noqa: E402
+from thesis.commands import train as train_py  # noqa: E402
 from leakyrnn import training  # noqa: E402
 from leakyrnn.checkpoint import FolderLock  # noqa: E402
 
@@ -277,7 +277,7 @@ class _Payload:
 
 
 def test_a_malicious_checkpoint_runs_nothing(tmp_path, capsys):
-    from leakyrnn.commands import walk
+    from thesis.commands import walk
 
     logdir, marker = tmp_path / "run", tmp_path / "pwned"
     assert main([*QUICK, "--epochs", "20", "--logdir", str(logdir)], capsys)[0] == 0

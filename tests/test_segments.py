@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from leakyrnn import LeakyRNN, get_activation, kernels, leaky_integrator
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 N, N_INPUT, BATCH, STEPS, OUTPUT_START, DT = 9, 2, 4, 23, 6, 0.3
 
 

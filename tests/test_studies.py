@@ -7,9 +7,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train  # noqa: E402
-from leakyrnn.grid import expand_grid  # noqa: E402
-from leakyrnn.studies import STUDIES, split_study  # noqa: E402
+from thesis.commands import train  # noqa: E402
+from thesis.grid import expand_grid  # noqa: E402
+from thesis.studies import STUDIES, split_study  # noqa: E402
 
 
 def grid(name, part, overrides=()):

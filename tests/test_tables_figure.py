@@ -2,7 +2,7 @@
 
 from types import SimpleNamespace
 
-from leakyrnn.tables_figure import draw_tables
+from thesis.tables_figure import draw_tables
 
 
 def test_the_tables_picture_has_six_panels_and_one_legend_entry_per_c(tmp_path, monkeypatch):

@@ -10,20 +10,14 @@ import torch
 from torch._subclasses.fake_tensor import FakeTensorMode
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from leakyrnn import LeakyRNN, get_activation, kernels, leaky_integrator
+from leakyrnn import LeakyRNN, get_activation, leaky_integrator
 from leakyrnn.loss import pattern_errors
 from leakyrnn.engine import kernel_loops
 from leakyrnn.reference import leaky_integrator_autograd
+from problems import DOUBLE
 
-DOUBLE = torch.float64
 DT = 0.5
 
-
-@pytest.fixture(params=[True, False], ids=["kernel", "torch loop"])
-def kernel(request):
-    previous = kernels.set_enabled(request.param)
-    yield request.param
-    kernels.set_enabled(previous)
 
 
 def _network(threshold=None):

@@ -14,7 +14,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train  # noqa: E402
+from thesis.commands import train  # noqa: E402
 
 
 def test_short_figure8_run_writes_its_results(tmp_path):

@@ -11,8 +11,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from leakyrnn.commands import train  # noqa: E402
-from leakyrnn.commands import walk  # noqa: E402
+from thesis.commands import train  # noqa: E402
+from thesis.commands import walk  # noqa: E402
 from leakyrnn.network import LeakyRNN  # noqa: E402
 from leakyrnn.training import TrainConfig  # noqa: E402
 
@@ -99,7 +99,7 @@ def test_a_checkpoint_given_twice_is_refused(tmp_path, biped_checkpoint, capsys)
 
 def test_speed_table_and_labels():
     from biped import speed_table
-    from leakyrnn.cli import path_labels
+    from thesis.cli import path_labels
     table = speed_table.markdown([5.0, 4.0], [1.2, 1.0], {"a": ([1.26, 0.9], [False, True])}).splitlines()
     assert table[2] == "| 5 | 1.200 | 1.260 | +5.0 % |" and table[3] == "| 4 | 1.000 | 0.900 fell | -10.0 % |"
     assert table[4] == "| all | | monotone, 1 fell | worst 10.0 % |"

@@ -13,7 +13,7 @@ import pytest
 
 from biped import closed_loop
 from biped.simulate import simulate_walkers
-from leakyrnn.commands.walk import BUNDLED_NETWORK
+from thesis.commands.walk import BUNDLED_NETWORK
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 IMITATION_NETWORK = BUNDLED_NETWORK.with_name("walker_imitation.pt")

@@ -11,7 +11,7 @@ from leakyrnn import LeakyRNN
 from leakyrnn.checkpoint import load_checkpoint
 from leakyrnn.dropout import GroupAlternation, RandomIsolation
 from leakyrnn.loss import pattern_errors
-from leakyrnn.studies import STUDIES
+from thesis.studies import STUDIES
 from leakyrnn.tasks import figure8_task
 from leakyrnn.training import CHECKPOINT_KEYS, TrainConfig, build_network, cost_scale, fit, read_curves
 

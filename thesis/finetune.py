@@ -1,7 +1,7 @@
 """Fine-tune a walking network on the walk itself: CMA-ES over its weights and time constants.
 
-    python -m biped.finetune                                    # the bundled walker, seed 1, 20 generations
-    python -m biped.finetune --checkpoint runs/biped/RUN/checkpoint.pt --generations 40 --seed 2
+    python -m thesis.finetune                                    # the bundled walker, seed 1, 20 generations
+    python -m thesis.finetune --checkpoint runs/biped/RUN/checkpoint.pt --generations 40 --seed 2
     python walk.py --checkpoint biped/networks/walker.pt runs/finetune/walker_seed1/checkpoint.pt \\
         --u0 4,4.15,4.3,4.5,4.7,4.85,5,5.15,5.3,5.5,5.7,5.85,6,6.15,6.3,6.45     # then judge it at all 16 u0
 
@@ -32,7 +32,7 @@ wall time, the best and median J of the generation, the best J so far, σ, and t
 network's worst speed error |v / v_CPG − 1|, falls and E), curve.png (J per generation), TensorBoard
 scalars (``tensorboard --logdir OUT``: objective/best, objective/median and objective/best_so_far in
 one chart of the CUSTOM SCALARS tab, best_so_far/… and sigma) and checkpoint.pt, the best network so
-far in train.py's checkpoint format (``walk.py --checkpoint``, ``python -m biped.robustness
+far in train.py's checkpoint format (``walk.py --checkpoint``, ``python -m thesis.robustness
 --checkpoint``) with the settings and its J under "finetune"; at the end summary.json with the cost
 and the best network's speeds against the CPG's.
 """
@@ -52,13 +52,13 @@ import numpy as np
 import torch
 
 from leakyrnn.checkpoint import CheckpointError, atomic_writer, load_checkpoint, save_atomically, write_json
-from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number, refuse_repeats
+from thesis.cli import OneLineParser, choice, fresh_directory, listing, number, refuse_repeats
 from leakyrnn.loss import pattern_errors
 
-from . import closed_loop
-from .data import TRAIN_U0, walking_data
-from .simulate import simulate_walkers
-from .control import network_inputs
+from biped import closed_loop
+from biped.data import TRAIN_U0, walking_data
+from biped.simulate import simulate_walkers
+from biped.control import network_inputs
 
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
 PARAMETERS = ("input_weights", "recurrent_weights", "tau")
@@ -232,7 +232,7 @@ def plot_curve(rows: list, path: Path) -> None:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = OneLineParser(prog="python -m biped.finetune", description=__doc__,
+    parser = OneLineParser(prog="python -m thesis.finetune", description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK,
                         help="the biped training checkpoint to start from (default: the bundled walker)")
@@ -271,10 +271,10 @@ def main(argv=None) -> int:
         out = fresh_directory(args.out or Path("runs") / "finetune" / f"{args.checkpoint.stem}_seed{args.seed}")
         out.mkdir(parents=True, exist_ok=True)
     except CheckpointError as error:
-        print(f"python -m biped.finetune: error: {error}", file=sys.stderr)
+        print(f"python -m thesis.finetune: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
-        print(f"python -m biped.finetune: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
+        print(f"python -m thesis.finetune: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
         return 2
     config = payload["config"]
     data = walking_data(args.seconds, sample_hz=1 / config["dt"], targets=config.get("targets", "angles"))
@@ -289,7 +289,7 @@ def main(argv=None) -> int:
         summary = run(objective, args.generations, args.sigma, args.seed, args.population, out, settings,
                       {"config": config})
     except KeyboardInterrupt:
-        print(f"python -m biped.finetune: interrupted; {out}/checkpoint.pt holds the best network so far",
+        print(f"python -m thesis.finetune: interrupted; {out}/checkpoint.pt holds the best network so far",
               file=sys.stderr)
         return 130
     print(f"best J {summary['best']['objective']:.6g} (start {summary['start']['objective']:.6g}) after "

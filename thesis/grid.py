@@ -16,10 +16,10 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from .checkpoint import atomic_writer
+from leakyrnn.checkpoint import atomic_writer
 from .cli import format_value
 from .comparison_figure import draw_configurations
-from .training import TrainConfig, read_curves
+from leakyrnn.training import TrainConfig, read_curves
 
 
 def expand_grid(base: TrainConfig, values: dict[str, list]) -> list[tuple[dict, TrainConfig]]:
@@ -58,7 +58,7 @@ def configuration_of(label: str) -> str:
 
 def write_report(results: list[dict], out_dir: Path, title: str) -> tuple[Path, Path]:
     """Draw the runs' curves in ``comparison.png`` (one colour per configuration, its seeds as a
-    band: :mod:`leakyrnn.comparison_figure`) and tabulate every run in ``table.md``.
+    band: :mod:`thesis.comparison_figure`) and tabulate every run in ``table.md``.
 
     ``results`` are :func:`run_result` dicts, in the order the table lists them.
     """

@@ -34,10 +34,10 @@ import torch
 from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import FolderInUse, FolderLock
-from leakyrnn.cli import OneLineParser, choice, format_value, fresh_directory, listing, number, shortened
-from leakyrnn.distributed import Sweep, environment_int
-from leakyrnn.grid import expand_grid, label_of, run_result, write_report
-from leakyrnn.studies import run_study, split_study
+from thesis.cli import OneLineParser, choice, format_value, fresh_directory, listing, number, shortened
+from thesis.distributed import Sweep, environment_int
+from thesis.grid import expand_grid, label_of, run_result, write_report
+from thesis.studies import run_study, split_study
 from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
 from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
@@ -203,7 +203,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                              "shared among torchrun's ranks on the machine)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--study", metavar="NAME",
-                        help="run the thesis's grid for a figure or table (leakyrnn/studies.py) into "
+                        help="run the thesis's grid for a figure or table (thesis/studies.py) into "
                              "--logdir (default runs/studies/NAME); other flags override it; 'list' lists them")
     args = parser.parse_args(argv)
     if args.resume and args.logdir is None:

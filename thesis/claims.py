@@ -23,7 +23,7 @@ import math
 import statistics
 from dataclasses import dataclass
 
-from .curve_verdict import LEVEL, Curve, blew_up, oscillates, rose, unstable
+from leakyrnn.curve_verdict import LEVEL, Curve, blew_up, oscillates, rose, unstable
 
 FASTER = 0.9  # accelerates: reaches the level in under this fraction of the other's epochs
 IMPROVES = 0.98  # improves on: lower than this times the other error

@@ -6,7 +6,7 @@ A study reproduces one figure or table of chapters 3 and 4: one or more comparis
 overrides the preset in every part (``--epochs 2000 --seed 0``).  Every run goes its whole
 length (``--early-stop off``) and is judged afterwards from its curve (docs/judging.md).  Values are the thesis's,
 from its text and captions; where it gives none (the epochs of chapter 3's figures, the
-seeds, the initial network) ``note`` says what was chosen.  ``python -m leakyrnn.report``
+seeds, the initial network) ``note`` says what was chosen.  ``python -m thesis.report``
 turns the studies' folders into docs/reproduction.md.
 
     python train.py --study list                  # one line per study: source, varied, epochs, cost

@@ -2,7 +2,7 @@
 
 Rows are (4.9)'s threshold (‖z‖ < ∞, ‖z‖ < 10), columns the activation (scaled sigmoid, linear,
 rectifier: Tables 4.1, 4.2, 4.3); in each panel one colour per learning rate c with its seeds as a
-band (:func:`leakyrnn.comparison_figure.draw_band`), the c legend beside the panels, a log error axis
+band (:func:`thesis.comparison_figure.draw_band`), the c legend beside the panels, a log error axis
 shared by all six panels.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .checkpoint import atomic_writer
+from leakyrnn.checkpoint import atomic_writer
 from .comparison_figure import SEEDS_NOTE, colours, draw_band
 
 THRESHOLDS = ((None, "‖z‖ < ∞"), (10.0, "‖z‖ < 10"))
@@ -19,7 +19,7 @@ ACTIVATIONS = (("scaled_sigmoid", "scaled sigmoid (Table 4.1)"), ("linear", "lin
 
 
 def draw_tables(groups: list, path: Path, title: str, dpi: int = 90) -> Path:
-    """Draw ``groups`` (:class:`leakyrnn.report.Group`: ``settings`` with "activation", "lr" and
+    """Draw ``groups`` (:class:`thesis.report.Group`: ``settings`` with "activation", "lr" and
     "grad_threshold" (None or 10.0), ``runs`` with their ``curves``) into ``path`` (PNG): panel
     (threshold, activation), colour c, the training error of the seeds.  A panel no group falls
     in stays empty."""

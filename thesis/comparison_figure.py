@@ -4,9 +4,9 @@ One colour per configuration, its seeds as a band from the lowest to the highest
 their mean (one seed: its line), the legend outside the axes, so that a grid of 24
 configurations over 4 seeds stays readable.  The mean and the band run only over the epochs where
 every seed has a value; beyond, where a seed stopped early, each surviving seed is drawn thinly in
-the configuration's colour (:class:`SeedBand`).  A grid's ``comparison.png`` (:mod:`leakyrnn.grid`),
-the report's study pictures (:mod:`leakyrnn.report`) and the Tables 4.1-4.3 grid of panels
-(:mod:`leakyrnn.tables_figure`) are all drawn with :func:`draw_band`.
+the configuration's colour (:class:`SeedBand`).  A grid's ``comparison.png`` (:mod:`thesis.grid`),
+the report's study pictures (:mod:`thesis.report`) and the Tables 4.1-4.3 grid of panels
+(:mod:`thesis.tables_figure`) are all drawn with :func:`draw_band`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
-from .checkpoint import atomic_writer
+from leakyrnn.checkpoint import atomic_writer
 
 SPLITS = (("train_error", "training"), ("test_error", "test"))
 SEEDS_NOTE = "seeds: mean, band min-max;\nthin: those that run on"  # the legend's title where seeds are pooled

@@ -48,7 +48,7 @@ from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
 from biped.simulate import out_of_bounds, simulate_walkers
 from leakyrnn.checkpoint import CheckpointError, FolderInUse, FolderLock, atomic_path, atomic_writer, write_json
-from leakyrnn.cli import (OneLineParser, choice, format_value, fresh_directory, listing, number, path_labels,
+from thesis.cli import (OneLineParser, choice, format_value, fresh_directory, listing, number, path_labels,
                           refuse_repeats, shortened)
 
 CONTROLLERS = ("rnn", "cpg")

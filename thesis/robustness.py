@@ -1,15 +1,15 @@
 """A robustness bench: the CPG and a trained network (through PD laws) under the same perturbations.
 
-    python -m biped.robustness                       # the bundled network, u0 = 4.5 and 5.5, 8 s
-    python -m biped.robustness --u0 4.5,5.5 --pd-law segment,contact --out docs
-    python -m biped.robustness --checkpoint biped/networks/walker.pt runs/finetune/RUN/checkpoint.pt   # side by side
+    python -m thesis.robustness                       # the bundled network, u0 = 4.5 and 5.5, 8 s
+    python -m thesis.robustness --u0 4.5,5.5 --pd-law segment,contact --out docs
+    python -m thesis.robustness --checkpoint biped/networks/walker.pt runs/finetune/RUN/checkpoint.pt   # side by side
 
 Every scenario walks all u0 in one batch, once per controller, from the standing start: kicks
 (``body.push``, a whole-body horizontal velocity change at t = 3 s), slopes (``BodyParams.slope``),
 payloads on the hip (a larger M) and ground stiffnesses (kg). Prints a markdown table (survived or
 fell, distance) and how many cases each controller fell in, and writes robustness.json and
 robustness.png into --out. Several --checkpoint files are benched side by side, each network a
-controller of its own, labelled by its file name (``leakyrnn.cli.path_labels``).
+controller of its own, labelled by its file name (``thesis.cli.path_labels``).
 """
 from __future__ import annotations
 
@@ -26,11 +26,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from leakyrnn.checkpoint import CheckpointError, atomic_writer  # noqa: E402
-from leakyrnn.cli import OneLineParser, choice, listing, number, path_labels, refuse_repeats  # noqa: E402
+from thesis.cli import OneLineParser, choice, listing, number, path_labels, refuse_repeats  # noqa: E402
 
-from . import closed_loop  # noqa: E402
-from .body import BodyParams  # noqa: E402
-from .simulate import out_of_bounds, simulate_walkers  # noqa: E402
+from biped import closed_loop  # noqa: E402
+from biped.body import BodyParams  # noqa: E402
+from biped.simulate import out_of_bounds, simulate_walkers  # noqa: E402
 
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
 PUSH_TIME = 3.0
@@ -114,7 +114,7 @@ def plot(rows: list, path: Path) -> None:
 
 
 def main(argv=None) -> int:
-    parser = OneLineParser(prog="python -m biped.robustness", description=__doc__,
+    parser = OneLineParser(prog="python -m thesis.robustness", description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, nargs="+", default=[BUNDLED_NETWORK], metavar="PATH",
                         help="biped training checkpoints (default: the bundled walker); several are benched "
@@ -131,12 +131,12 @@ def main(argv=None) -> int:
         networks = {label: closed_loop.load_network(path) for label, path in zip(labels, args.checkpoint)}
         args.out.mkdir(parents=True, exist_ok=True)
     except (CheckpointError, OSError) as error:
-        print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
+        print(f"python -m thesis.robustness: error: {error}", file=sys.stderr)
         return 2
     try:
         rows = run_scenarios(networks, args.u0, args.pd_law, args.seconds)
     except ValueError as error:  # a network whose angles are not finite
-        print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
+        print(f"python -m thesis.robustness: error: {error}", file=sys.stderr)
         return 2
     checkpoints = ({"checkpoint": str(args.checkpoint[0])} if len(args.checkpoint) == 1
                    else {"checkpoints": dict(zip(labels, map(str, args.checkpoint)))})
