@@ -64,6 +64,7 @@ from .checkpoint import (CheckpointError, FolderLock, append_to, atomic_writer, 
                          remove_stale_temporaries, save_atomically, write_json)
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
+from .fused_epoch import FusedEpoch, counts, fast_path_reason
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
 from .legacy import is_legacy, upgrade_optimizer_state_, upgrade_state_dict_
 from .network import LeakyRNN
@@ -703,9 +704,13 @@ def pattern_steps(task: SequenceTask, update: str) -> list[tuple]:
 def _train(runs: list[Run], population: Population, task: SequenceTask, objective, started: float,
            bar) -> None:
     """The epochs of :func:`fit_population` (``bar`` iterates them): each is one step per entry of
-    :func:`pattern_steps` — forward, cost, backward, divergence check, gradient adjustments, step."""
+    :func:`pattern_steps` — forward, cost, backward, divergence check, gradient adjustments, step —
+    taken by :func:`_general_epoch`'s torch ops or, where :func:`~leakyrnn.fused_epoch.fast_path_reason`
+    allows, by one compiled call for the whole population (:class:`~leakyrnn.fused_epoch.FusedEpoch`),
+    bitwise the same in float64."""
     config = runs[0].config
     steps = pattern_steps(task, config.update)
+    fused = FusedEpoch(runs, population, task) if fast_path_reason(runs, task) is None else None
     for epoch in bar:
         active = [k for k, run in enumerate(runs) if not run.stopped and run.start_epoch <= epoch]
         if not active:
@@ -714,31 +719,14 @@ def _train(runs: list[Run], population: Population, task: SequenceTask, objectiv
             continue  # the runs left resume at a later epoch
         connectivity_of = {k: runs[k].training_mask(epoch) for k in active}  # dropout (3.8), or None
         done = epoch + 1
-        costs = {k: [] for k in active}  # each step's cost, before its step
-        for inputs, targets, initial in steps:
-            running = [k for k in active if not runs[k].stopped]
-            if not running:
-                break
-            connectivities = [connectivity_of[k] for k in running]
-            outputs = population.outputs(running, inputs, initial, connectivities)
-            losses = objective(outputs, targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
-            population.backward(losses.sum())
-            stepping, errors = [], []
-            with contextlib.ExitStack() as frozen:
-                for position, loss, connectivity in zip(running, losses.tolist(), connectivities):
-                    run = runs[position]
-                    run.epoch = done
-                    costs[position].append(loss)
-                    run.check_divergence(loss, epoch)
-                    if run.stopped:  # no step from a diverged error
-                        continue
-                    if run.adjusts_gradient():
-                        population.hand_gradient(position)
-                        run.adjust_gradient(task.train_inputs.shape[0])  # scale, (3.16), (3.18), clipping
-                    frozen.enter_context(run.keep_cut_off(connectivity))
-                    stepping.append(position)
-                    errors.append(loss)
-                population.step(stepping, errors)  # the closure values: delta-bar-delta reads them; τ floor (3.9)
+        if fused is None:
+            costs = _general_epoch(runs, population, task, objective, steps, active, connectivity_of, epoch)
+        else:
+            costs = fused.train(active, connectivity_of)
+            for position, losses in costs.items():
+                for loss in losses:
+                    runs[position].epoch = done
+                    runs[position].check_divergence(loss, epoch)
         if done % config.eval_every == 0 or done == config.epochs:
             scored = [position for position in active if not runs[position].stopped]
             for position, scores in zip(scored, population_scores(population, runs, scored, task) if scored else []):
@@ -750,3 +738,38 @@ def _train(runs: list[Run], population: Population, task: SequenceTask, objectiv
                 if not run.stopped:
                     run.writer.flush()
                     run.save_checkpoint(done, time.perf_counter() - started)
+
+
+def _general_epoch(runs: list[Run], population: Population, task: SequenceTask, objective, steps: list[tuple],
+                   active: list[int], connectivity_of: dict, epoch: int) -> dict[int, list[float]]:
+    """One epoch of the runs at ``active`` by torch ops: per entry of ``steps`` one batched forward,
+    cost and backward, each run's divergence check and gradient adjustments, the stacked steps;
+    returns each run's step costs (before its steps)."""
+    done = epoch + 1
+    costs = {k: [] for k in active}
+    for inputs, targets, initial in steps:
+        running = [k for k in active if not runs[k].stopped]
+        if not running:
+            break
+        connectivities = [connectivity_of[k] for k in running]
+        outputs = population.outputs(running, inputs, initial, connectivities)
+        losses = objective(outputs, targets.unsqueeze(1), task.dt).mean(dim=1)  # (K,)
+        population.backward(losses.sum())
+        stepping, errors = [], []
+        with contextlib.ExitStack() as frozen:
+            for position, loss, connectivity in zip(running, losses.tolist(), connectivities):
+                run = runs[position]
+                run.epoch = done
+                costs[position].append(loss)
+                run.check_divergence(loss, epoch)
+                if run.stopped:  # no step from a diverged error
+                    continue
+                if run.adjusts_gradient():
+                    population.hand_gradient(position)
+                    run.adjust_gradient(task.train_inputs.shape[0])  # scale, (3.16), (3.18), clipping
+                frozen.enter_context(run.keep_cut_off(connectivity))
+                stepping.append(position)
+                errors.append(loss)
+            population.step(stepping, errors)  # the closure values: delta-bar-delta reads them; τ floor (3.9)
+    counts["general"] += 1
+    return costs

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..checkpoint import atomic_writer
-from . import blas, elementwise, loss_loops, rnn_loops
+from . import blas, elementwise, epoch_loops, loss_loops, rnn_loops
 from .switches import lock, state
 
 # Helpers inlined into their callers (numba IR level), so that the arrays they take cost
@@ -31,15 +31,16 @@ from .switches import lock, state
 _INLINE = ("_exp_neg", "_sigma", "_normalise_rows", "_gemm", "_prefetch_rows")
 _HELPERS = ((elementwise, ("_exp_neg", "_sigma", "_normalise_rows", "_tile")),
             (blas, ("_gemm_args", "_gemm")),
-            (rnn_loops, rnn_loops.HELPERS))
-_LOOPS = ((rnn_loops, rnn_loops.LOOPS), (loss_loops, loss_loops.LOOPS))
+            (rnn_loops, rnn_loops.HELPERS), (epoch_loops, epoch_loops.HELPERS))
+_LOOPS = ((rnn_loops, rnn_loops.LOOPS), (loss_loops, loss_loops.LOOPS), (epoch_loops, epoch_loops.LOOPS))
+_BATCHED = (rnn_loops, epoch_loops)  # the modules whose loops split their networks over threads (NETWORK_AXES)
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 prange = range  # numba.prange once imported (for _probe)
 
 # The modules whose code the compiled loops carry, and the file beside numba's cache that
 # records their sources' digest.
-_SOURCES = (blas, elementwise, loss_loops, rnn_loops, sys.modules[__name__])
+_SOURCES = (blas, elementwise, epoch_loops, loss_loops, rnn_loops, sys.modules[__name__])
 _STAMP = "leakyrnn-kernels.sha256"
 
 
@@ -154,7 +155,7 @@ def _compile() -> None:
     blas.bind()
     _typed_by_dtype()
     _prefetch()
-    for module in (rnn_loops, sys.modules[__name__]):
+    for module in (*_BATCHED, sys.modules[__name__]):
         module.prange = numba.prange
     for module, names in _HELPERS:
         for name in names:
@@ -187,8 +188,8 @@ def parallel_loops():
                 loops = None
                 if numba.threading_layer() in ("omp", "tbb"):
                     options = dict(_OPTIONS, parallel=True)
-                    loops = {name: numba.njit(**options)(_renamed(getattr(rnn_loops, name), name + "_parallel"))
-                             for name in rnn_loops.NETWORK_AXES}
+                    loops = {name: numba.njit(**options)(_renamed(getattr(module, name), name + "_parallel"))
+                             for module in _BATCHED for name in module.NETWORK_AXES}
                 _parallel["loops"] = loops
     return _parallel["loops"]
 

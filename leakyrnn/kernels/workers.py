@@ -15,7 +15,7 @@ import threading
 import warnings
 
 from .compiler import compiled_loops, parallel_loops
-from .rnn_loops import NETWORK_AXES
+from . import epoch_loops, rnn_loops
 from .switches import lock, state
 
 
@@ -61,6 +61,7 @@ class _Workers:
             self.tasks.put(None)
 
 
+NETWORK_AXES = {**rnn_loops.NETWORK_AXES, **epoch_loops.NETWORK_AXES}
 _workers: dict[int, _Workers] = {}  # at most one entry: threads → its workers
 
 
