@@ -28,7 +28,7 @@ import torch
 from . import kernels
 from .kernels import epoch_loops
 from .kernels.elementwise import CODES
-from .kernels.rnn import _BLOCK_MNK, keeps_sigmoid
+from .kernels.rnn import _BLOCK_MNK
 from .kernels.switches import state as kernel_state
 from .kernels.workers import run as run_loop
 from .optim import DeltaBarDelta, Momentum
@@ -162,7 +162,6 @@ class FusedEpoch:
         self.chunk = max(1, min(steps, _BLOCK_MNK // (self.batch * n * n)))
         first = runs[0].network
         self.dt, self.output_start = float(first.dt), first.output_slice.start
-        self.keep_sigmoid = keeps_sigmoid(first.activation.name, (steps, count, self.batch, n), torch.float64)
         self.lanes = torch_sum_lanes(self.batch)
         rows = [_settings(run, steps) for run in runs]
         self.settings = np.array([row[0] for row in rows], dtype=np.float64)
@@ -202,8 +201,8 @@ class FusedEpoch:
                 self.connectivity[k] = mask.numpy()
         if not run_loop("_epoch_loop", self.weight, self.tau, self.input_tau, self.connectivity,
                         *self.states[0], *self.states[1], self.inputs, self.targets, self.initial,
-                        self.has_initial, self.batch, self.dt, self.output_start, self.chunk, self.keep_sigmoid,
-                        self.lanes, self.switches, self.settings, flags, first_cost, self.costs, self.taken):
+                        self.has_initial, self.batch, self.dt, self.output_start, self.chunk, self.lanes,
+                        self.switches, self.settings, flags, first_cost, self.costs, self.taken):
             raise RuntimeError("the compiled epoch failed to build; train with fused_epoch.disabled()")
         counts["fused"] += 1
         return {k: self.costs[k, :min(self.taken[k] + 1, self.costs.shape[1])].tolist() for k in active}

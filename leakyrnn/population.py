@@ -1,7 +1,7 @@
 """K networks of one shape trained together: stacked parameters, one batched forward, backward and step.
 
 A comparison grid's runs differ in learning constants, optimizers' settings,
-regularisation, dropout and seeds, not in shape.  :class:`Population` stacks their
+regularisation, dropout, seeds, activations and thresholds (4.9), not in shape.  :class:`Population` stacks their
 W into one (K, N - n_input, N) leaf and their τ into one (K, N - n_input) leaf (the input
 neurons' fixed τ into a (K, n_input) tensor) and makes each network's
 W and τ views of its row, so that
@@ -25,6 +25,14 @@ import torch
 from .network import LeakyRNN
 from .optim.stacked import stacked_rule
 from .tau_floor import TimeConstants, project_
+
+
+def kind_of(network: LeakyRNN) -> tuple:
+    """What networks must share to run in one batched call: activation (σ and its gain or slope) and
+    threshold (4.9); a population may hold several kinds."""
+    activation = network.activation
+    return ((activation.name, activation.scale) if activation.name is not None else activation,
+            network.grad_threshold)
 
 
 class _StackedGroup:
@@ -82,13 +90,25 @@ class Population:
         return tensor if len(positions) == len(tensor) else tensor[positions]
 
     def outputs(self, positions: list[int], inputs, initial_outputs, connectivities) -> torch.Tensor:
-        """The outputs (T, K', B, n_output) of the networks at ``positions``, in one batched call.
+        """The outputs (T, K', B, n_output) of the networks at ``positions``, one batched call per kind.
 
         Each runs as its own ``forward(inputs, initial_state(B, initial_outputs),
         connectivity=connectivities[i])`` would, through the same :meth:`LeakyRNN._integrate`
-        with its row of the stacked parameters.
+        with its row of the stacked parameters.  Networks of one kind (activation and threshold
+        (4.9), :func:`kind_of`) share a call; a population of several kinds makes one call each.
         """
-        first = self.networks[0]
+        kinds: dict[tuple, list[int]] = {}
+        for i, position in enumerate(positions):
+            kinds.setdefault(kind_of(self.networks[position]), []).append(i)
+        if len(kinds) == 1:
+            return self._outputs_of_one_kind(positions, inputs, initial_outputs, connectivities)
+        parts = [self._outputs_of_one_kind([positions[i] for i in members], inputs, initial_outputs,
+                                           [connectivities[i] for i in members]) for members in kinds.values()]
+        order = torch.tensor([i for members in kinds.values() for i in members])
+        return torch.cat(parts, dim=1)[:, torch.argsort(order)]
+
+    def _outputs_of_one_kind(self, positions: list[int], inputs, initial_outputs, connectivities) -> torch.Tensor:
+        first = self.networks[positions[0]]
         connectivity = None
         if any(mask is not None for mask in connectivities):
             n = first.n_neurons

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .elementwise import SIGMOID
 from .rnn_loops import _backward_network, _forward_network
 
 prange = range  # numba.prange once compiled: a plain range but where compiled parallel
@@ -103,14 +104,16 @@ def _update(parameter, grad, first, second, rule, lr, momentum, step_factor, inc
 
 
 def _epoch_network(weight, tau, input_tau, connectivity, weight_first, weight_second, tau_first, tau_second,
-                   inputs, targets, initial, has_initial, batch, dt, output_start, chunk, keep_sigmoid, lanes,
-                   switches, settings, first_cost, costs):
+                   inputs, targets, initial, has_initial, batch, dt, output_start, chunk, lanes, switches, settings,
+                   first_cost, costs):
     """One network's epoch: steps of ``batch`` patterns of ``inputs`` (T, P, n_input) against
     ``targets`` (T, P, n_output), each starting with the outputs at ``initial`` (P, n_output) if
     ``has_initial``; ``weight`` (N - n_input, N) and ``tau`` (N - n_input,) updated in place,
     with the optimizer's state (``*_first``, ``*_second``).  ``costs[s]`` gets step s's cost;
     ``first_cost[0]`` (NaN: none yet) is rule 1's yardstick.  Returns the steps taken (fewer
-    than the epoch's when rule 1 stopped the network)."""
+    than the epoch's when rule 1 stopped the network).  A sigmoid's s(x(k)) is kept for the
+    adjoint (as :func:`leakyrnn.kernels.rnn.keeps_sigmoid` keeps it; the adjoint computes the same
+    numbers from x(k))."""
     rows, n = weight.shape
     n_input = n - rows
     steps, patterns = inputs.shape[0], inputs.shape[1]
@@ -119,6 +122,7 @@ def _epoch_network(weight, tau, input_tau, connectivity, weight_first, weight_se
     code, use_threshold, scales, regularises, rule, has_cap, masked = (
         switches[0], switches[1] != 0, switches[2] != 0, switches[3] != 0, switches[4], switches[5] != 0,
         switches[6] != 0)
+    keep_sigmoid = code == SIGMOID
     (scale, threshold, grad_scale, l1, l2, lr, momentum, step_factor, lam, phi, grad_weight, error_cap,
      tau_floor, divergence_factor) = (settings[0], settings[1], settings[2], settings[3], settings[4],
                                       settings[5], settings[6], settings[7], settings[8], settings[9],
@@ -236,20 +240,20 @@ def _epoch_network(weight, tau, input_tau, connectivity, weight_first, weight_se
 
 
 def _epoch_loop(weight, tau, input_tau, connectivity, weight_first, weight_second, tau_first, tau_second,
-                inputs, targets, initial, has_initial, batch, dt, output_start, chunk, keep_sigmoid, lanes,
-                switches, settings, active, first_cost, costs, taken):
+                inputs, targets, initial, has_initial, batch, dt, output_start, chunk, lanes, switches, settings,
+                active, first_cost, costs, taken):
     """K networks' epochs, one after the other (each exactly as it would run alone); a network whose
     ``active`` is 0 takes no step."""
     for j in prange(weight.shape[0]):
         if active[j]:
             taken[j] = _epoch_network(weight[j], tau[j], input_tau[j], connectivity[j], weight_first[j],
                                       weight_second[j], tau_first[j], tau_second[j], inputs, targets, initial,
-                                      has_initial, batch, dt, output_start, chunk, keep_sigmoid, lanes,
-                                      switches[j], settings[j], first_cost[j:j + 1], costs[j])
+                                      has_initial, batch, dt, output_start, chunk, lanes, switches[j],
+                                      settings[j], first_cost[j:j + 1], costs[j])
 
 
 # The network axis of every argument of the loop (None: shared by all networks), as in rnn_loops.
 NETWORK_AXES = {"_epoch_loop": (0, 0, 0, 0, 0, 0, 0, 0, None, None, None, None, None, None, None, None, None,
-                                None, 0, 0, 0, 0, 0, 0)}
+                                0, 0, 0, 0, 0, 0)}
 HELPERS = ("_torch_mean", "_update", "_epoch_network")
 LOOPS = ("_epoch_loop",)
