@@ -170,6 +170,7 @@ class FusedEpoch:
         self.states = [self._stack_states(population, i) for i in range(2)]  # W's, τ's: (first, second)
         self.costs = np.zeros((count, patterns // self.batch), dtype=np.float64)
         self.taken = np.zeros(count, dtype=np.int64)
+        self.buffers = (np.empty((count, steps + 1, self.batch, n)), np.empty((count, steps, self.batch, n)))
 
     def _stack_states(self, population, i: int) -> tuple[np.ndarray, np.ndarray]:
         """The optimizers' state of parameter ``i`` (W, τ) as two (K, …) stacks; each ``state`` a view of its row."""
@@ -202,7 +203,8 @@ class FusedEpoch:
         if not run_loop("_epoch_loop", self.weight, self.tau, self.input_tau, self.connectivity,
                         *self.states[0], *self.states[1], self.inputs, self.targets, self.initial,
                         self.has_initial, self.batch, self.dt, self.output_start, self.chunk, self.lanes,
-                        self.switches, self.settings, flags, first_cost, self.costs, self.taken):
+                        self.switches, self.settings, flags, first_cost, self.costs, self.taken,
+                        *self.buffers):
             raise RuntimeError("the compiled epoch failed to build; train with fused_epoch.disabled()")
         counts["fused"] += 1
         return {k: self.costs[k, :min(self.taken[k] + 1, self.costs.shape[1])].tolist() for k in active}

@@ -105,12 +105,14 @@ def _update(parameter, grad, first, second, rule, lr, momentum, step_factor, inc
 
 def _epoch_network(weight, tau, input_tau, connectivity, weight_first, weight_second, tau_first, tau_second,
                    inputs, targets, initial, has_initial, batch, dt, output_start, chunk, lanes, switches, settings,
-                   first_cost, costs):
+                   first_cost, costs, states, trajectory):
     """One network's epoch: steps of ``batch`` patterns of ``inputs`` (T, P, n_input) against
     ``targets`` (T, P, n_output), each starting with the outputs at ``initial`` (P, n_output) if
     ``has_initial``; ``weight`` (N - n_input, N) and ``tau`` (N - n_input,) updated in place,
     with the optimizer's state (``*_first``, ``*_second``).  ``costs[s]`` gets step s's cost;
-    ``first_cost[0]`` (NaN: none yet) is rule 1's yardstick.  Returns the steps taken (fewer
+    ``first_cost[0]`` (NaN: none yet) is rule 1's yardstick.  ``states`` (T + 1, B, N) and
+    ``trajectory`` (T, B, N) are the caller's buffers for y(k) and s(x(k)) or x(k) (fresh ones would
+    cost a page fault a page, each epoch).  Returns the steps taken (fewer
     than the epoch's when rule 1 stopped the network).  A sigmoid's s(x(k)) is kept for the
     adjoint (as :func:`leakyrnn.kernels.rnn.keeps_sigmoid` keeps it; the adjoint computes the same
     numbers from x(k))."""
@@ -130,8 +132,6 @@ def _epoch_network(weight, tau, input_tau, connectivity, weight_first, weight_se
     effective = np.zeros((n, n), dtype=weight.dtype)
     effective_t = np.empty((n, n), dtype=weight.dtype)
     a = np.empty(n, dtype=weight.dtype)
-    states = np.empty((steps + 1, batch, n), dtype=weight.dtype)
-    trajectory = np.empty((steps, batch, n), dtype=weight.dtype)  # s(x(k)) of a sigmoid, else x(k)
     step_scratch = np.empty((1, batch, n), dtype=weight.dtype)
     grad_outputs = np.empty((steps, batch, n_output), dtype=weight.dtype)
     z = np.empty((batch, n), dtype=weight.dtype)
@@ -241,7 +241,7 @@ def _epoch_network(weight, tau, input_tau, connectivity, weight_first, weight_se
 
 def _epoch_loop(weight, tau, input_tau, connectivity, weight_first, weight_second, tau_first, tau_second,
                 inputs, targets, initial, has_initial, batch, dt, output_start, chunk, lanes, switches, settings,
-                active, first_cost, costs, taken):
+                active, first_cost, costs, taken, states, trajectory):
     """K networks' epochs, one after the other (each exactly as it would run alone); a network whose
     ``active`` is 0 takes no step."""
     for j in prange(weight.shape[0]):
@@ -249,11 +249,11 @@ def _epoch_loop(weight, tau, input_tau, connectivity, weight_first, weight_secon
             taken[j] = _epoch_network(weight[j], tau[j], input_tau[j], connectivity[j], weight_first[j],
                                       weight_second[j], tau_first[j], tau_second[j], inputs, targets, initial,
                                       has_initial, batch, dt, output_start, chunk, lanes, switches[j],
-                                      settings[j], first_cost[j:j + 1], costs[j])
+                                      settings[j], first_cost[j:j + 1], costs[j], states[j], trajectory[j])
 
 
 # The network axis of every argument of the loop (None: shared by all networks), as in rnn_loops.
 NETWORK_AXES = {"_epoch_loop": (0, 0, 0, 0, 0, 0, 0, 0, None, None, None, None, None, None, None, None, None,
-                                0, 0, 0, 0, 0, 0)}
+                                0, 0, 0, 0, 0, 0, 0, 0)}
 HELPERS = ("_torch_mean", "_update", "_epoch_network")
 LOOPS = ("_epoch_loop",)
