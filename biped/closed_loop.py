@@ -151,7 +151,7 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
                     u0: Optional[Union[Sequence[float], torch.Tensor]] = None, pd_law: str = "segment",
                     kp: float = KP, kd: float = KD, dt: float = 1e-4, integrator: str = "rk4",
                     record_hz: float = 100.0, body: bd.BodyParams = bd.BodyParams(), backend: str = "auto",
-                    fall_height: float = 0.6, pushes: Sequence = (),
+                    fall_height: float = sim.FALL_HEIGHT, pushes: Sequence = (),
                     progress: Optional[Callable[[int, int], None]] = None,
                     observe: Optional[Callable[[int, bd.BodyState], None]] = None) -> ClosedLoopResult:
     """Walk B bipeds from the standing start for ``seconds``, each following its column of

@@ -51,8 +51,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from leakyrnn.checkpoint import CheckpointError, atomic_writer, load_checkpoint, save_atomically, write_json
+from leakyrnn.checkpoint import (CheckpointError, FolderInUse, atomic_writer, claim, load_checkpoint, save_atomically,
+                                 write_json)
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number, refuse_repeats
+from leakyrnn.interrupts import run_tool
 from leakyrnn.loss import pattern_errors
 
 from . import closed_loop
@@ -62,6 +64,9 @@ from .control import network_inputs
 
 BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
 PARAMETERS = ("input_weights", "recurrent_weights", "tau")
+MAX_POPULATION = 1000  # candidates a generation: each walks every --u0 for --seconds
+MAX_GENERATIONS = 100_000
+MAX_SIGMA = 10.0  # a step of exp(10) in τ is already no walker's
 CURVE_COLUMNS = ("generation", "evaluations", "elapsed_s", "best", "median", "best_so_far", "sigma",
                  "worst_speed_error", "falls", "imitation_error")
 
@@ -236,11 +241,15 @@ def parse_args(argv=None) -> argparse.Namespace:
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK,
                         help="the biped training checkpoint to start from (default: the bundled walker)")
-    parser.add_argument("--generations", type=number(int, 1, True), default=20)
-    parser.add_argument("--population", type=number(int, 2, True), default=None,
-                        help="candidates per generation (default: cma's, 4 + 3 ln(dimension))")
-    parser.add_argument("--sigma", type=number(float), default=0.01, help="CMA-ES's initial step size (default 0.01)")
-    parser.add_argument("--seed", type=number(int, 1, True), default=1, help="numpy's seed for cma (>= 1; default 1)")
+    parser.add_argument("--generations", type=number(int, 1, True, MAX_GENERATIONS), default=20,
+                        help=f"generations of CMA-ES (< {MAX_GENERATIONS}; default 20)")
+    parser.add_argument("--population", type=number(int, 2, True, MAX_POPULATION), default=None,
+                        help=f"candidates per generation, in [2, {MAX_POPULATION}) (default: cma's, 4 + 3 ln(dimension))")
+    parser.add_argument("--sigma", type=number(float, high=MAX_SIGMA), default=0.01,
+                        help=f"CMA-ES's initial step size (< {MAX_SIGMA:g}: x offsets W and scales τ by exp(x); "
+                             f"default 0.01)")
+    parser.add_argument("--seed", type=number(int, 1, True, 2 ** 32), default=1,
+                        help="numpy's seed for cma (in [1, 2^32); default 1)")
     parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=list(TRAIN_U0), metavar="LIST",
                         help=f"training u0 to walk, some of {', '.join(f'{u:g}' for u in TRAIN_U0)} (default all)")
     parser.add_argument("--seconds", type=number(float, 0.1, True, 60.0), default=10.0,
@@ -264,13 +273,18 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> int:
+    return run_tool("python -m biped.finetune", _main, argv)
+
+
+def _main(argv=None) -> int:
     args = parse_args(argv)
     try:
         network = closed_loop.load_network(args.checkpoint)
         payload = load_checkpoint(args.checkpoint, kind="biped")
         out = fresh_directory(args.out or Path("runs") / "finetune" / f"{args.checkpoint.stem}_seed{args.seed}")
         out.mkdir(parents=True, exist_ok=True)
-    except CheckpointError as error:
+        lock = claim(out)  # held until the process ends
+    except (CheckpointError, FolderInUse) as error:
         print(f"python -m biped.finetune: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
@@ -292,6 +306,15 @@ def main(argv=None) -> int:
         print(f"python -m biped.finetune: interrupted; {out}/checkpoint.pt holds the best network so far",
               file=sys.stderr)
         return 130
+    except ValueError as error:  # a candidate whose angles are not finite
+        print(f"python -m biped.finetune: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"python -m biped.finetune: error: cannot write {error.filename or out}: {error.strerror or error}",
+              file=sys.stderr)
+        return 2
+    finally:
+        lock.release()
     print(f"best J {summary['best']['objective']:.6g} (start {summary['start']['objective']:.6g}) after "
           f"{summary['evaluations']} evaluations in {summary['wall_s']:.0f} s; results in {out}/: checkpoint.pt, "
           f"curve.csv, curve.png, summary.json, TensorBoard events")

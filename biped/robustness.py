@@ -25,8 +25,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from leakyrnn.checkpoint import CheckpointError, atomic_writer  # noqa: E402
+from leakyrnn.checkpoint import CheckpointError, FolderInUse, atomic_writer, folder_locked  # noqa: E402
 from leakyrnn.cli import OneLineParser, choice, listing, number, path_labels, refuse_repeats  # noqa: E402
+from leakyrnn.interrupts import run_tool  # noqa: E402
 
 from . import closed_loop  # noqa: E402
 from .body import BodyParams  # noqa: E402
@@ -114,6 +115,10 @@ def plot(rows: list, path: Path) -> None:
 
 
 def main(argv=None) -> int:
+    return run_tool("python -m biped.robustness", _main, argv)
+
+
+def _main(argv=None) -> int:
     parser = OneLineParser(prog="python -m biped.robustness", description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, nargs="+", default=[BUNDLED_NETWORK], metavar="PATH",
@@ -140,9 +145,18 @@ def main(argv=None) -> int:
         return 2
     checkpoints = ({"checkpoint": str(args.checkpoint[0])} if len(args.checkpoint) == 1
                    else {"checkpoints": dict(zip(labels, map(str, args.checkpoint)))})
-    with atomic_writer(args.out / "robustness.json") as file:
-        file.write(json.dumps({**checkpoints, "seconds": args.seconds, "rows": rows}, indent=1).encode())
-    plot(rows, args.out / "robustness.png")
+    try:
+        with folder_locked(args.out):
+            with atomic_writer(args.out / "robustness.json") as file:
+                file.write(json.dumps({**checkpoints, "seconds": args.seconds, "rows": rows}, indent=1).encode())
+            plot(rows, args.out / "robustness.png")
+    except FolderInUse as error:
+        print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as error:  # ValueError: a path that is not a regular file
+        print(f"python -m biped.robustness: error: cannot write {args.out}: "
+              f"{getattr(error, 'strerror', None) or error}", file=sys.stderr)
+        return 2
     print(markdown_table(rows))
     print(fall_counts(rows))
     return 0

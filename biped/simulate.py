@@ -32,17 +32,23 @@ CHUNK_STEPS = 1000
 
 DRIFT_LIMIT = 0.01  # m of constraint drift: 10x docs/biped.md's 1 mm requirement
 SPEED_LIMIT = 20.0  # m/s: beyond a sprinter's, for a 70 kg body walking from standing
+FALL_HEIGHT = 0.6  # m: a walker whose hip drops below this above the ground has fallen
 
 
-def out_of_bounds(result) -> list:
-    """Per walker, why its simulation left physical bounds (non-finite distance or speed, constraint
-    drift above DRIFT_LIMIT, speed above SPEED_LIMIT), or None: such a walk is a failed simulation,
-    not a distance walked."""
+def out_of_bounds(result, fall_height: float = FALL_HEIGHT) -> list:
+    """Per walker, why its simulation left physical bounds (non-finite distance or speed, a step whose
+    state was not finite, constraint drift above DRIFT_LIMIT, speed above SPEED_LIMIT), or None: such a
+    walk is a failed simulation, not a distance walked.  A walker is frozen where it falls (its hip below
+    ``fall_height``) or where a step leaves the finite numbers: one frozen with its hip never that low
+    met the latter."""
     reasons = []
-    for distance, speed, drift in zip(result.distance.tolist(), result.speed.tolist(),
-                                      result.max_constraint_drift.tolist()):
+    for distance, speed, drift, fell, lowest in zip(result.distance.tolist(), result.speed.tolist(),
+                                                    result.max_constraint_drift.tolist(), result.fell.tolist(),
+                                                    result.min_hip_height.tolist()):
         if not (math.isfinite(distance) and math.isfinite(speed) and math.isfinite(drift)):
             reasons.append("its state is not finite")
+        elif fell and lowest >= fall_height:
+            reasons.append("a step's state was not finite")
         elif drift > DRIFT_LIMIT:
             reasons.append(f"constraint drift {drift:.3g} m, over {DRIFT_LIMIT:g} m")
         elif abs(speed) > SPEED_LIMIT:
@@ -141,7 +147,7 @@ def push_arrays(pushes: list):
 
 def simulate_walkers(u0: Union[Sequence[float], torch.Tensor], seconds: float = 10.0, dt: float = 1e-4,
                      integrator: str = "rk4", record_hz: float = 100.0, body: bd.BodyParams = bd.BodyParams(),
-                     cpg: cp.CPGParams = cp.CPGParams(), backend: str = "auto", fall_height: float = 0.6,
+                     cpg: cp.CPGParams = cp.CPGParams(), backend: str = "auto", fall_height: float = FALL_HEIGHT,
                      pushes: Sequence = (), progress: Optional[Callable[[int, int], None]] = None,
                      observe: Optional[Callable[[cp.WalkerState], None]] = None) -> WalkResult:
     """Walk one CPG-driven biped per entry of ``u0`` for ``seconds`` from the standing start.

@@ -2,11 +2,12 @@
 
 A checkpoint (or summary) is written to a temporary file beside its destination,
 flushed to disk, and renamed over it; a crash at any moment leaves either the old
-file or the new one, never a torn one (a temporary file left by a crash is removed
-by :func:`remove_stale_temporaries`).  No file is written through a symbolic link: the
-rename replaces a link itself, :func:`append_to` and :class:`FolderLock` refuse one, and
-:func:`refuse_links` names one among a run's files.  One process at a time writes a run's
-folder: :class:`FolderLock`.  Checkpoints load without running code: :func:`load_checkpoint`.
+file or the new one, never a torn one (the temporary's name holds its process's id, and
+the next writer of the folder removes those of processes gone: :func:`remove_stale_temporaries`).
+Every file read or written must be a regular file, or absent, and not a symbolic link
+(:mod:`leakyrnn.paths`); :func:`refuse_links` refuses a run folder that is a link.  One process
+at a time writes a folder: :class:`FolderLock`.  Checkpoints load without running code:
+:func:`load_checkpoint`.
 """
 
 from __future__ import annotations
@@ -14,23 +15,31 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
+import io
 import json
 import math
 import os
+import re
+import stat
 import tempfile
 from pathlib import Path
 
 import torch
+
+from .paths import NotAPlainFile, check_plain, read_bytes
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, keep_suffix: bool = False):
     """A temporary file name beside ``path`` (ending as ``path`` does with ``keep_suffix``, for writers
     that pick the format by it, such as matplotlib's); the file written there is flushed to disk and
-    replaces ``path`` only when complete."""
-    path = Path(path)
+    replaces ``path`` only when complete.  ``path`` must be a regular file or absent
+    (:func:`~leakyrnn.paths.check_plain`); the temporary's name holds this process's id, and the
+    temporaries that processes no longer running left in the folder are removed first."""
+    path = check_plain(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp" + path.suffix * keep_suffix,
+    remove_stale_temporaries(path.parent)
+    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=f".{os.getpid()}.tmp" + path.suffix * keep_suffix,
                                          dir=path.parent)
     os.close(handle)
     try:
@@ -38,6 +47,7 @@ def atomic_path(path: str | os.PathLike, keep_suffix: bool = False):
         with open(temporary, "rb") as file:
             os.fsync(file.fileno())
         os.chmod(temporary, 0o644)
+        check_plain(path)  # nothing else was put there meanwhile
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
@@ -89,14 +99,17 @@ def digest(payload) -> str:
 
 
 def append_to(path: str | os.PathLike):
-    """``path`` opened to append text, refused (``OSError`` ELOOP) where it is a symbolic link."""
-    handle = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW)
+    """``path`` opened to append text; refused (``NotAPlainFile``) where it is not a regular file."""
+    handle = os.open(check_plain(path, must_exist=True), os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK)
+    if not stat.S_ISREG(os.fstat(handle).st_mode):
+        os.close(handle)
+        check_plain(path)  # the refusal naming what it is
     return os.fdopen(handle, "a", newline="")
 
 
 def refuse_links(folder: str | os.PathLike, names) -> None:
-    """Refuse the folder whose entry ``names`` holds a symbolic link: a run's files are written in
-    place, and a link would send the writes to a file of the link's choosing."""
+    """Refuse the folder whose entries ``names`` (run folders) hold a symbolic link: a run's files are
+    written in place, and a link would send the writes to a folder of the link's choosing."""
     folder = Path(folder)
     for name in names:
         if (folder / name).is_symlink():
@@ -104,11 +117,34 @@ def refuse_links(folder: str | os.PathLike, names) -> None:
                                   f"files (remove the link, or choose another folder)")
 
 
-def remove_stale_temporaries(path: str | os.PathLike) -> None:
-    """Delete the temporary files a crash during :func:`atomic_writer` left beside ``path``."""
-    path = Path(path)
-    for temporary in path.parent.glob(path.name + ".*.tmp"):
-        temporary.unlink(missing_ok=True)
+TEMPORARY = re.compile(r"\.[A-Za-z0-9_]+(?:\.(?P<pid>\d+))?\.tmp(?:\.[A-Za-z0-9]+)?$")
+
+
+def is_temporary(name: str) -> bool:
+    """Whether ``name`` is an :func:`atomic_path` temporary's."""
+    return TEMPORARY.search(name) is not None
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> None:
+    """Delete the temporaries of :func:`atomic_path` in ``folder`` whose process no longer runs (left
+    by a crash or SIGKILL); one without a process id is an earlier version's, and stale."""
+    with os.scandir(folder) as entries:
+        for entry in entries:
+            found = TEMPORARY.search(entry.name)
+            if found and entry.is_file(follow_symlinks=False) and not _running(found["pid"]):
+                Path(entry.path).unlink(missing_ok=True)
+
+
+def _running(pid: str | None) -> bool:
+    if pid is None:
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except (ProcessLookupError, OverflowError):
+        return False
+    except PermissionError:  # another user's
+        return True
+    return True
 
 
 def plain_json(value):
@@ -136,25 +172,70 @@ class FolderLock:
     name = "train.lock"
 
     def __init__(self, path: str | os.PathLike):
-        self.path = Path(path) / self.name
-        refuse_links(self.path.parent, [self.name])
-        handle = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o644)
+        self.path = check_plain(Path(path) / self.name)
+        handle = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
         self.file = os.fdopen(handle, "a")
         try:
+            check_plain(self.path)  # nothing else was put there meanwhile
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self.file.close()
             raise FolderInUse(f"{self.path.parent} is being written by another process (it holds "
                               f"{self.path}); wait for it to end or choose another folder") from None
+        except BaseException:
+            self.file.close()
+            raise
+
+    @classmethod
+    def stale(cls, folder: str | os.PathLike) -> bool:
+        """Whether ``folder``'s lock file is a regular file no process holds (left by one that ended)."""
+        path = Path(folder) / cls.name
+        try:
+            handle = os.open(check_plain(path, must_exist=True), os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+        except (OSError, NotAPlainFile):
+            return False
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False
+        finally:
+            os.close(handle)
+        return True
 
     def release(self) -> None:
         if not self.file.closed:
             fcntl.flock(self.file, fcntl.LOCK_UN)
             self.file.close()
 
+    def remove(self) -> None:
+        """Delete the lock file, then release: a folder of results that are not a run's keeps no lock."""
+        if not self.file.closed:
+            self.path.unlink(missing_ok=True)
+        self.release()
+
+
+@contextlib.contextmanager
+def folder_locked(folder: str | os.PathLike):
+    """``folder`` locked (:class:`FolderLock`) for the block, its lock file removed after."""
+    lock = FolderLock(folder)
+    try:
+        yield lock
+    finally:
+        lock.remove()
+
 
 class FolderInUse(RuntimeError):
     """Another process holds a folder's :class:`FolderLock`."""
+
+
+def claim(folder: Path) -> FolderLock:
+    """Lock the fresh folder ``folder`` for this process; refuse it where another process holds it or
+    has written it meanwhile (both chose it at once)."""
+    lock = FolderLock(folder)
+    if any(path.name != FolderLock.name and not is_temporary(path.name) for path in Path(folder).iterdir()):
+        lock.release()
+        raise FolderInUse(f"{folder} was written by another process meanwhile; choose another --out")
+    return lock
 
 
 def _compact(value):
@@ -172,23 +253,25 @@ class CheckpointError(ValueError):
 
 
 def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
-                    keys: tuple[str, ...] = ("config", "model")) -> dict:
+                    keys: tuple[str, ...] = ("config", "model"), require_digest: bool = False) -> dict:
     """Load a checkpoint written by this package; ``kind`` checks what it holds (e.g. its task).
 
     The file is unpickled with ``torch.load(weights_only=True)``: only tensors and plain
     containers and numbers (dict, list, str, float, int, bool, None) are rebuilt, so a
     foreign or malicious pickle is refused before any of its code can run.  ``keys`` are the
-    entries the caller needs; ``config`` must be a dict.
+    entries the caller needs; ``config`` must be a dict.  ``path`` must be a regular file
+    (:func:`~leakyrnn.paths.read_bytes`); a digest, where the file has one, must match, and with
+    ``require_digest`` (a shipped network's) the file must have one.
     """
     path = Path(path)
-    if not path.exists():
-        raise CheckpointError(f"checkpoint {path} does not exist")
-    if path.is_dir():
-        raise CheckpointError(f"checkpoint {path} is a directory, not a checkpoint file")
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} is not a regular file")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        data = read_bytes(path)
+    except NotAPlainFile as error:
+        raise CheckpointError(f"checkpoint {error}") from None
+    except OSError as error:
+        raise CheckpointError(f"checkpoint {path} cannot be read: {error.strerror or error}") from None
+    try:
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for a corrupt or foreign file
         raise CheckpointError(f"checkpoint {path} is corrupt or not a leakyrnn checkpoint "
                               f"({type(error).__name__})") from None
@@ -205,6 +288,9 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
     if kind is not None and payload["config"].get("task") != kind:
         raise CheckpointError(f"checkpoint {path} holds a {payload['config'].get('task')!r} network, "
                               f"but a {kind!r} network is needed")
+    if require_digest and "digest" not in payload:
+        raise CheckpointError(f"checkpoint {path} carries no digest; a shipped network must (it may have been "
+                              f"altered)")
     if "digest" in payload and payload["digest"] != digest(payload):  # older checkpoints have none
         raise CheckpointError(f"checkpoint {path} is corrupt: its tensors do not match the digest they were "
                               f"saved with")

@@ -7,12 +7,21 @@ from __future__ import annotations
 import argparse
 import hashlib
 import math
+import os
 from pathlib import Path
+
+from .checkpoint import FolderLock, is_temporary
+
+
+INT_LIMIT = 2 ** 63  # every integer flag is below it (an int64: what torch and numpy take)
 
 
 def number(kind, low=0.0, low_inclusive=False, high=math.inf, none_words=()):
-    """An argparse type: a finite ``kind`` in the interval, or None for one of ``none_words``."""
-    interval = f"{'[' if low_inclusive else '('}{low:g}, {high:g})"
+    """An argparse type: a finite ``kind`` in the interval, or None for one of ``none_words``; an
+    integer is also below :data:`INT_LIMIT`.  Every number flag of every tool goes through it."""
+    if kind is int:
+        high = min(high, INT_LIMIT)
+    interval = f"{'[' if low_inclusive else '('}{_shown(low)}, {_shown(high)})"
 
     def parse(text: str):
         if text.lower() in none_words:
@@ -20,15 +29,25 @@ def number(kind, low=0.0, low_inclusive=False, high=math.inf, none_words=()):
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {'an' if kind is int else 'a'} {kind.__name__}, got {text!r}") from None
-        inside = (value >= low if low_inclusive else value > low) and value < high
-        if not (math.isfinite(value) and inside):
+            shown = repr(text) if len(text) <= 40 else repr(text[:40]) + "…"
+            raise argparse.ArgumentTypeError(f"expected {'an' if kind is int else 'a'} {kind.__name__}, "
+                                             f"got {shown}") from None
+        inside = (value >= low if low_inclusive else value > low) and value < high  # exact for ints of any size
+        if not ((kind is int or math.isfinite(value)) and inside):
             allowed = f"a finite number in {interval}" + (f" or {'/'.join(none_words)}" if none_words else "")
-            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}")
+            shown = text if len(text) <= 40 else text[:40] + "…"
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {shown!r}")
         return value
 
     parse.__name__ = kind.__name__
     return parse
+
+
+def _shown(bound) -> str:
+    """A bound as the message gives it: a large power of two as 2^k."""
+    if isinstance(bound, int) and bound >= 2 ** 20 and bound & (bound - 1) == 0:
+        return f"2^{bound.bit_length() - 1}"
+    return f"{bound:g}"
 
 
 def choice(names):
@@ -75,12 +94,21 @@ def path_labels(paths: list[Path]) -> list[str]:
 
 
 def fresh_directory(path: Path) -> Path:
-    """``path``, or ``path-2``, ``path-3`` … if it already holds a run (never overwrite one)."""
+    """``path``, or ``path-2``, ``path-3`` … if it already holds a run (never overwrite one); a folder
+    holding only a lock no process holds, or temporaries of processes gone, holds none."""
+    if not path.name:  # ".", "..": name the folder
+        path = Path(os.path.abspath(path))
     candidate, n = path, 1
-    while candidate.exists() and any(candidate.iterdir()):
+    while candidate.exists() and holds_results(candidate):
         n += 1
         candidate = path.with_name(f"{path.name}-{n}")
     return candidate
+
+
+def holds_results(folder: Path) -> bool:
+    """Whether ``folder`` holds anything but a lock no process holds (:meth:`FolderLock.stale`) and temporaries."""
+    return any(not is_temporary(entry.name) and (entry.name != FolderLock.name or not FolderLock.stale(folder))
+               for entry in folder.iterdir())
 
 
 def format_value(value) -> str:

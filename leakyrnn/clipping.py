@@ -8,6 +8,7 @@ all together, once per update.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import torch
@@ -18,6 +19,8 @@ def clip_parameter_grad_norm_(parameters: Iterable[torch.Tensor] | torch.Tensor,
 
     Call between ``loss.backward()`` and ``optimizer.step()``.  Returns the norm
     before clipping.  Same as :func:`torch.nn.utils.clip_grad_norm_` with the
-    2-norm.
+    2-norm.  ``max_norm`` must be a finite positive number.
     """
+    if isinstance(max_norm, bool) or not isinstance(max_norm, (int, float)) or not 0 < max_norm < math.inf:
+        raise ValueError(f"max_norm must be a finite positive number, got {max_norm!r}")
     return torch.nn.utils.clip_grad_norm_(parameters, max_norm)

@@ -20,11 +20,11 @@ def pattern_errors(outputs: torch.Tensor, targets: torch.Tensor, dt: float) -> t
     """(2.16) per pattern: E_p = dt Σ_k ½ Σ_i (y_i(k) - d_i(k))², shape (B,) (or (K, B)).
 
     The error and its derivative e = dt (y - d) are one compiled pass each on the CPU
-    (:class:`SquaredErrors`); targets that need a gradient, or broadcast otherwise than
-    over the network axis, take the torch ops.
+    (:class:`SquaredErrors`); targets that need a gradient take the torch ops.  Targets must have
+    the outputs' shape, or be shared by the K networks (a ``ValueError`` otherwise).
     """
     _check_shapes(outputs, targets)
-    if not _same_or_shared(outputs, targets) or (torch.is_grad_enabled() and targets.requires_grad):
+    if torch.is_grad_enabled() and targets.requires_grad:
         return _squared_errors(outputs, targets, dt)
     if outputs.dim() == 4:
         return SquaredErrors.apply(outputs, targets, float(dt))
@@ -72,6 +72,8 @@ def pattern_cross_entropies(outputs: torch.Tensor, targets: torch.Tensor, dt: fl
     Its derivative is (3.14), e = (y - d) / (y (1 - y)); autograd supplies it.
     """
     _check_shapes(outputs, targets)
+    if not ((targets >= 0) & (targets <= 1)).all():
+        raise ValueError("the cross-entropy cost (3.13) needs targets in [0, 1]")
     log_likelihood = targets * torch.log(outputs) + (1 - targets) * torch.log1p(-outputs)
     return -dt * log_likelihood.sum(dim=-1).sum(dim=0)
 
@@ -93,13 +95,9 @@ def _same_or_shared(outputs: torch.Tensor, targets: torch.Tensor) -> bool:
 
 
 def _check_shapes(outputs: torch.Tensor, targets: torch.Tensor) -> None:
-    if _same_or_shared(outputs, targets):
-        return  # the common cases, without torch.broadcast_shapes (tens of µs)
-    try:
-        fits = outputs.dim() in (3, 4) and torch.broadcast_shapes(outputs.shape, targets.shape) == outputs.shape
-    except RuntimeError:
-        fits = False
-    if not fits:
+    """Targets of the outputs' shape, or shared by K networks; nothing else broadcasts (targets of one
+    output against two would be compared with both silently)."""
+    if not _same_or_shared(outputs, targets):
         raise ValueError(f"outputs {tuple(outputs.shape)} and targets {tuple(targets.shape)} must have the "
                          f"same shape (T, B, n_output), or outputs (T, K, B, n_output) for K networks "
-                         f"with targets that broadcast, such as (T, 1, B, n_output)")
+                         f"with targets (T, K or 1, B, n_output)")

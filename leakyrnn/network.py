@@ -12,6 +12,8 @@ from .functional import leaky_integrator
 from .legacy import upgrade_state_dict_
 from .tau_floor import TimeConstants, project_
 
+MAX_STEP_RATIO = 1e4  # dt / tau_min: beyond, an Euler step multiplies the leak (1 - dt/τ) by more than this
+
 
 def _check_positive(name: str, value, allow_none: bool = False) -> None:
     if value is None and allow_none:
@@ -113,6 +115,9 @@ class LeakyRNN(nn.Module):
         if segment_length is not None:
             _check_count("segment_length", segment_length, 1)
         _check_positive("init_range", init_range)
+        if not dt <= MAX_STEP_RATIO * tau_min:
+            raise ValueError(f"dt ({dt}) must be at most {MAX_STEP_RATIO:g} times tau_min ({tau_min}): an Euler step "
+                             f"that long multiplies a neuron's leak by more than {MAX_STEP_RATIO:g}")
         if tau_init < tau_min:
             raise ValueError(f"tau_init ({tau_init}) must be >= tau_min ({tau_min})")
         if dtype is not None and not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):

@@ -26,6 +26,8 @@ from pathlib import Path
 from .checkpoint import atomic_writer, load_checkpoint
 from .claims import CHECKS, Verdict, close, number
 from .comparison_figure import draw_configurations
+from .interrupts import run_tool
+from .paths import check_plain, read_text
 from .studies import STUDIES, Study
 from .training import CHECKPOINT_KEYS, TrainConfig, read_curves
 
@@ -61,7 +63,7 @@ def read_summary(path: Path) -> dict:
     """summary.json, whether it writes NaN/Infinity (Python's json) or null; a ``ValueError`` naming
     the file where it is unreadable, torn or not a run's summary."""
     try:
-        summary = json.loads(path.read_text())
+        summary = json.loads(read_text(path))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ValueError(f"{path} is not a readable summary ({type(error).__name__})") from None
     if not isinstance(summary, dict) or not isinstance(summary.get("config"), dict):
@@ -360,13 +362,21 @@ def build(runs_dirs, out: Path, extra_sections: list[str] = (), pictures: bool =
     return "\n".join(head + sections + list(extra_sections))
 
 
+INCLUDE_LIMIT = 16 << 20  # bytes of an --include file
+
+
 def main(argv=None) -> int:
+    return run_tool("python -m leakyrnn.report", _main, argv)
+
+
+def _main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m leakyrnn.report", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs_dirs", type=Path, nargs="+", help="folders holding one folder per study")
     parser.add_argument("--out", type=Path, default=Path("docs/reproduction.md"))
     parser.add_argument("--include", type=Path, action="append", default=[],
-                        help="a markdown file to insert after the introduction (generated evidence)")
+                        help="a markdown file to insert after the introduction (generated evidence; "
+                             f"at most {INCLUDE_LIMIT >> 20} MiB)")
     parser.add_argument("--no-pictures", action="store_true", help="write the text only (the pictures stay)")
     args = parser.parse_args(argv)
     for runs_dir in args.runs_dirs:
@@ -374,8 +384,13 @@ def main(argv=None) -> int:
             print(f"report: error: {runs_dir} is not a folder of study runs", file=sys.stderr)
             return 2
     try:
-        included = [path.read_text() for path in args.include]
-    except (OSError, UnicodeDecodeError) as error:
+        check_plain(args.out)
+    except ValueError as error:
+        print(f"report: error: cannot write --out: {error}", file=sys.stderr)
+        return 2
+    try:
+        included = [read_text(path, INCLUDE_LIMIT) for path in args.include]
+    except (OSError, ValueError) as error:  # ValueError: not a regular file, too large, not UTF-8
         print(f"report: error: cannot read --include: {getattr(error, 'strerror', None) or error}", file=sys.stderr)
         return 2
     command = shlex.join(["python", "-m", "leakyrnn.report", *map(str, args.runs_dirs),

@@ -194,7 +194,10 @@ def _duration(seconds: float) -> str:
 
 
 def split_study(argv: list[str]) -> tuple[str | None, list[str]]:
-    """(the NAME of ``--study NAME`` or ``--study=NAME``, the other flags), or (None, argv)."""
+    """(the NAME of ``--study NAME`` or ``--study=NAME``, the other flags), or (None, argv); a second
+    --study is refused."""
+    if sum(item == "--study" or item.startswith("--study=") for item in argv) > 1:
+        raise ValueError("--study is given twice; run one study at a time")
     for index, item in enumerate(argv):
         if item == "--study":
             if index + 1 == len(argv):
@@ -220,6 +223,8 @@ def run_study(name: str, overrides: list[str], train_main) -> int:
     logdir, rest = _take_logdir(overrides)
     logdir = logdir or Path("runs") / "studies" / name
     resuming = "--resume" in rest
+    if resuming and not logdir.is_dir():
+        raise ValueError(f"--resume: {logdir} holds no study to continue")
     fresh = [flag for flag in rest if flag != "--resume"]
     resume_line = shlex.join(["python", "train.py", "--study", name, *fresh, "--logdir", str(logdir), "--resume"])
     try:

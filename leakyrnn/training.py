@@ -47,7 +47,9 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
+import json
 import math
 import os
 import time
@@ -68,6 +70,7 @@ from .loss import check_cross_entropy_activation, pattern_cross_entropies, patte
 from .legacy import is_legacy, upgrade_optimizer_state_, upgrade_state_dict_
 from .network import LeakyRNN
 from .optim import DeltaBarDelta, Momentum
+from .paths import check_plain, read_text
 from .plots import OutputsFigure
 from .population import Population
 from .regularization import add_weight_penalty_grad_
@@ -263,30 +266,49 @@ class CurveFile:
 
     The file is rewritten whole through a temporary file and a rename, and appended to without
     following a symbolic link.  On resume the rows up to the checkpoint's epoch are kept, and
-    they must be as many as the checkpoint counted (``expected_rows``): a file cut short or
-    edited is refused, not continued.  A torn last row (a crash during an append) is dropped.
+    they must be the rows the checkpoint vouches for: as many as it counted (``expected_rows``)
+    and, for a checkpoint that has it, of the sha256 digest it holds (``expected_digest``) of the
+    file's text as written; a file cut short or edited is refused, not continued.  A torn last
+    row (a crash during an append) is dropped.
     """
 
     header = ["epoch", "train_error", "test_error"]
 
-    def __init__(self, path: Path, resume_epoch: int | None = None, expected_rows: int | None = None):
+    def __init__(self, path: Path, resume_epoch: int | None = None, expected_rows: int | None = None,
+                 expected_digest: str | None = None):
         self.path = path
         rows = []
         if resume_epoch is not None and path.exists():
             rows = [row for row in curve_rows(path) if int(row[0]) <= resume_epoch]
+        text = self._text([self.header, *rows])
+        self.hasher = hashlib.sha256(text.encode())
+        refusal = None
         if expected_rows is not None and len(rows) != expected_rows:
-            raise CheckpointError(f"{path} holds {len(rows)} of the {expected_rows} rows its checkpoint (epoch "
-                                  f"{resume_epoch}) was written after: the file was cut short or edited; "
-                                  f"restore it, or train the run again in a new folder")
-        text = io.StringIO()
-        csv.writer(text).writerows([self.header, *rows])
+            refusal = f"holds {len(rows)} of the {expected_rows} rows"
+        elif expected_digest is not None and self.digest() != expected_digest:
+            refusal = f"holds {len(rows)} rows that differ from those (by their digest)"
+        if refusal:
+            raise CheckpointError(f"{path} {refusal} its checkpoint (epoch {resume_epoch}) was written after: the "
+                                  f"file was cut short or edited; restore it, or train the run again in a new folder")
         with atomic_writer(path) as file:
-            file.write(text.getvalue().encode())
+            file.write(text.encode())
         self.rows = len(rows)
 
+    @staticmethod
+    def _text(rows: list) -> str:
+        text = io.StringIO()
+        csv.writer(text).writerows(rows)
+        return text.getvalue()
+
+    def digest(self) -> str:
+        """sha256 of the file's text so far (a checkpoint holds it as ``curves_digest``)."""
+        return self.hasher.hexdigest()
+
     def append(self, epoch: int, train_error: float, test_error: float) -> None:
+        text = self._text([[epoch, repr(train_error), repr(test_error)]])
         with append_to(self.path) as file:
-            csv.writer(file).writerow([epoch, repr(train_error), repr(test_error)])
+            file.write(text)
+        self.hasher.update(text.encode())
         self.rows += 1
 
 
@@ -294,7 +316,7 @@ def curve_rows(path: Path) -> list[list[str]]:
     """The rows of ``curves.csv`` (epoch, training error, test error as written), checked: an
     unfinished last line (torn by a crash during an append) is left out, any other line that is
     not a row of non-decreasing epochs and finite errors is a ``ValueError`` naming it."""
-    text = Path(path).read_text()
+    text = read_text(path)
     lines = text.splitlines()
     if not lines or lines[0] != ",".join(CurveFile.header):
         raise ValueError(f"{path} is not a curves file (its first line is not {','.join(CurveFile.header)})")
@@ -323,9 +345,11 @@ def read_curves(path: Path) -> dict[str, list[float]]:
 
 
 def check_run_folder(logdir: Path) -> None:
-    """Refuse a run folder that is, or whose files are, symbolic links (writes would follow them)."""
+    """Refuse a run folder that is a symbolic link, or whose files are not regular files (a link, a
+    FIFO, a device: writes would follow them, reads block or never end)."""
     refuse_links(logdir.parent, [logdir.name])
-    refuse_links(logdir, RUN_FILES)
+    for name in RUN_FILES:
+        check_plain(logdir / name)
 
 
 class Run:
@@ -344,13 +368,13 @@ class Run:
         self.best_weights = {k: v.clone() for k, v in self.network.state_dict().items()}
         self.train_error = self.test_error = math.nan
         self.final_errors: dict[str, float] = {}  # "train", "test" (and "test_upper_half", … for groups)
-        self.curves, self.curve_rows, self.population_size = None, None, None  # the last two: as checkpointed
+        self.curves, self.population_size = None, None  # the latter: as checkpointed
+        self.vouched = None, None  # the checkpointed row count and digest of curves.csv
         self.logdir.mkdir(parents=True, exist_ok=True)
         check_run_folder(self.logdir)
         self.lock = FolderLock(self.logdir)  # held until finish (or the process ends)
         try:
-            for name in RUN_FILES[:3]:
-                remove_stale_temporaries(self.logdir / name)
+            remove_stale_temporaries(self.logdir)
             if resume:
                 self._load(config)
             else:
@@ -358,18 +382,23 @@ class Run:
             # Begun: the untrained network was scored and logged.  Until then a run's checkpoint is its
             # epoch-0 one, written before any other file, so a folder with files always has a checkpoint.
             self.begun = resume and self.best["untrained_error"] is not None
+            self.was_finished = resume and (self.start_epoch >= config.epochs or self.diverged)
+            # A finished run with its summary is left as it is: resuming it writes nothing.
+            self.untouched = self.begun and self.was_finished and (self.logdir / "summary.json").is_file()
             if not self.begun:
                 self.save_checkpoint(0, 0.0)
-            self.curves = CurveFile(self.logdir / "curves.csv", *((self.start_epoch, self.curve_rows)
-                                                                  if self.begun else ()))
+            if not self.untouched:
+                self.curves = CurveFile(self.logdir / "curves.csv", *((self.start_epoch, *self.vouched)
+                                                                      if self.begun else ()))
         except BaseException:
             self.lock.release()
             raise
-        self.was_finished = resume and (self.start_epoch >= config.epochs or self.diverged)
         # TensorBoard hides what earlier event files hold from purge_step on: a resumed run logged
         # its checkpoint's epoch already, one started over logged nothing that stays.
-        self.writer = SummaryWriter(str(self.logdir), purge_step=self.start_epoch + 1 if self.begun else 0)
-        write_error_layout(self.writer)
+        self.writer = None if self.untouched else SummaryWriter(
+            str(self.logdir), purge_step=self.start_epoch + 1 if self.begun else 0)
+        if self.writer is not None:
+            write_error_layout(self.writer)
         # Per split, laid out at the first plot; a population's runs share them (one task).
         self.figures: dict[str, OutputsFigure] = {} if figures is None else figures
         self.epoch, self.stopped = self.start_epoch, self.diverged
@@ -406,13 +435,17 @@ class Run:
             self.optimizer.load_state_dict(state["optimizer"])
             self.start_epoch, self.elapsed = int(state["epoch"]), float(state["elapsed_s"])
             self.best = {**self.best, **state["best"]}
+            for key, value in self.best.items():
+                if not (value is None or isinstance(value, (int, float)) and not isinstance(value, bool)):
+                    raise TypeError(f"its best {key} is a {type(value).__name__}, not a number")
             self.best_weights = {name: state["best_model"][name].clone() for name in self.best_weights}
             self.diverged = bool(state["diverged"])
             errors = state.get("errors", {})  # the last evaluation's errors, for a finished run's summary
             self.train_error = float(errors.get("train", math.nan))
             self.test_error = float(errors.get("test", math.nan))
             self.final_errors = {name: float(value) for name, value in errors.get("final", {}).items()}
-            self.curve_rows, self.population_size = state.get("curve_rows"), state.get("population_size")
+            self.vouched = state.get("curve_rows"), state.get("curves_digest")  # older checkpoints: no digest
+            self.population_size = state.get("population_size")
             for name, value in self.network.state_dict().items():
                 best = self.best_weights[name]
                 if best.shape != value.shape or best.dtype != value.dtype:
@@ -478,6 +511,7 @@ class Run:
                          "optimizer": self.optimizer.state_dict(), "epoch": epoch, "elapsed_s": seconds,
                          "best": self.best, "best_model": self.best_weights, "diverged": self.diverged,
                          "errors": errors, "curve_rows": 0 if self.curves is None else self.curves.rows,
+                         "curves_digest": None if self.curves is None else self.curves.digest(),
                          "population_size": self.population_size},
                         self.logdir / "checkpoint.pt")
 
@@ -552,10 +586,18 @@ class Run:
             return "too short to judge"
         return "not diverged"
 
+    def close_writer(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
     def finish(self, wall_time: float, population_size: int) -> dict:
         """Write the last checkpoint and summary.json (standard JSON: a NaN error is null) and unlock;
-        a run that had finished before it was resumed keeps its own wall time and results."""
-        self.writer.close()
+        a run that had finished before it was resumed keeps its own wall time and results, and one
+        whose summary.json is there is left untouched (that summary is returned)."""
+        self.close_writer()
+        if self.untouched:
+            self.lock.release()
+            return json.loads(read_text(self.logdir / "summary.json"))
         if self.was_finished:
             wall_time = self.elapsed
             population_size = self.population_size or population_size
@@ -605,7 +647,7 @@ def _interrupted_as_training_interrupted(runs: list[Run], bar):
     except KeyboardInterrupt:
         bar.close()
         for run in runs:
-            run.writer.close()
+            run.close_writer()
         raise TrainingInterrupted(max(run.epoch for run in runs),
                                   min(run.checkpoint_epoch for run in runs)) from None
 
@@ -674,7 +716,7 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
             runs.append(Run(run_config, task, logdir, resumed, figures))
     except BaseException:
         for run in runs:
-            run.writer.close()
+            run.close_writer()
             run.lock.release()
         raise
     population = Population([run.network for run in runs], [run.optimizer for run in runs])

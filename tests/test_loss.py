@@ -21,8 +21,7 @@ def _strided_outputs(shape, generator):
 
 
 @pytest.mark.parametrize("shape,target_shape", [((40, 8, 4), (40, 8, 4)), ((40, 3, 8, 2), (40, 1, 8, 2)),
-                                                ((40, 3, 8, 2), (40, 3, 8, 2)),
-                                                ((40, 3, 8, 2), (40, 3, 8, 1))])  # broadcast: torch ops
+                                                ((40, 3, 8, 2), (40, 3, 8, 2))])
 @pytest.mark.parametrize("kernel", [True, False], ids=["kernel", "torch ops"])
 def test_pattern_errors_and_derivative_equal_the_torch_ops(shape, target_shape, kernel):
     generator = torch.Generator().manual_seed(0)

@@ -23,7 +23,6 @@ import argparse
 import contextlib
 import os
 import shlex
-import signal
 import sys
 import threading
 from dataclasses import fields
@@ -33,10 +32,12 @@ import torch
 
 from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
-from leakyrnn.checkpoint import FolderInUse, FolderLock
+from leakyrnn.checkpoint import FolderInUse, FolderLock, is_temporary
 from leakyrnn.cli import OneLineParser, choice, format_value, fresh_directory, listing, number, shortened
 from leakyrnn.distributed import Sweep, environment_int
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
+from leakyrnn.interrupts import run_tool
+from leakyrnn.paths import read_text
 from leakyrnn.studies import run_study, split_study
 from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
@@ -48,6 +49,7 @@ from biped.task import biped_shape, biped_task
 
 TASKS = tuple(TASK_DEFAULTS)
 BYTES = 8  # a float64
+MAX_POPULATION = 1024  # runs trained as one batch, and threads they are split over
 
 
 def check_size(config: TrainConfig, runs: int) -> None:
@@ -172,9 +174,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--logdir", type=Path, default=None,
                         help="default: runs/<task>/<name built from the flags>")
     parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
-    parser.add_argument("--population", type=positive_int, default=32,
-                        help="a grid trains up to this many runs of the same shape as one batch (1: one by one)")
-    parser.add_argument("--threads", type=positive_int, default=None,
+    parser.add_argument("--population", type=number(int, high=MAX_POPULATION + 1), default=32,
+                        help="a grid trains up to this many runs of the same shape as one batch (1: one by one; "
+                             f"at most {MAX_POPULATION})")
+    parser.add_argument("--threads", type=number(int, high=MAX_POPULATION + 1), default=None,
                         help="threads a population's kernels split its networks over; the results do not "
                              "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
                              "shared among torchrun's ranks on the machine)")
@@ -269,8 +272,7 @@ def continues(logdir: Path, in_grid: bool) -> bool:
     if os.path.lexists(logdir / "checkpoint.pt"):
         return True
     held = sorted(path.name for path in logdir.iterdir()
-                  if path.name != FolderLock.name and not (path.name.startswith("checkpoint.pt.")
-                                                           and path.name.endswith(".tmp"))) if logdir.is_dir() else []
+                  if path.name != FolderLock.name and not is_temporary(path.name)) if logdir.is_dir() else []
     runs = [path.parent.name for path in sorted(logdir.glob("*/checkpoint.pt"))] if held and not in_grid else []
     if runs:
         raise ValueError(f"--resume: {logdir} is a grid's folder (its runs: {', '.join(runs[:2])}"
@@ -336,28 +338,6 @@ def resume_command(argv: list[str], folder: Path) -> str:
     return shlex.join(["python", "train.py", *kept, "--logdir", str(folder), "--resume"])
 
 
-SIGNALS = {"received": None}  # the signal that interrupted main, if any: its exit status is 128 + it
-
-
-def _terminated(signum, frame):
-    SIGNALS["received"] = signum
-    raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM in the block is a Ctrl-C (the run stops where a resume continues it)."""
-    SIGNALS["received"] = None
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGTERM, _terminated)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 @contextlib.contextmanager
 def _quiet_writer_threads():
     """An OSError in a thread (TensorBoard's event writer on a full disk) is not printed there: the
@@ -375,9 +355,8 @@ def _quiet_writer_threads():
 
 
 def main(argv=None) -> int:
-    with _sigterm_as_interrupt(), _quiet_writer_threads():
-        status = _main(argv)
-    return 128 + SIGNALS["received"] if status == 130 and SIGNALS["received"] else status
+    with _quiet_writer_threads():
+        return run_tool("train.py", _main, argv)
 
 
 def _main(argv=None) -> int:
@@ -419,6 +398,9 @@ def _main(argv=None) -> int:
             raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
         folder = args.logdir if args.resume or sweep.world_size > 1 else fresh_directory(
             args.logdir or Path("runs") / config.task / grid_name(varied))
+        # A finished grid (every run's summary, and the table) resumed is left as it is.
+        finished = args.resume and (folder / "table.md").is_file() and all(
+            (folder / name / "summary.json").is_file() for name in names)
         mine = []
         for population in populations(sweep.share(runs), args.population):
             configs = [run_config for _, run_config in population]
@@ -427,14 +409,18 @@ def _main(argv=None) -> int:
             summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
             for (settings, _), summary, logdir in zip(population, summaries, logdirs):
                 report(summary, logdir)
-                write_grid_session(logdir, varied, settings, summary)
+                if not finished:
+                    write_grid_session(logdir, varied, settings, summary)
                 mine.append(run_result(label_of(settings), logdir))
         results = sweep.gather(mine)
         sweep.close()
         if sweep.is_leader:
-            write_grid_experiment(folder, varied)
-            picture, table = write_report(results, folder, f"{config.task}: {', '.join(varied)}")
-            print(table.read_text())
+            if finished:
+                picture, table = folder / "comparison.png", folder / "table.md"
+            else:
+                write_grid_experiment(folder, varied)
+                picture, table = write_report(results, folder, f"{config.task}: {', '.join(varied)}")
+            print(read_text(table))
             print(f"grid in {folder}/: {picture.name}, {table.name}; "
                   f"curves: tensorboard --logdir {folder}")
         return 0

@@ -47,9 +47,11 @@ from biped import closed_loop, figures, speed_table
 from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
 from biped.simulate import out_of_bounds, simulate_walkers
-from leakyrnn.checkpoint import CheckpointError, FolderInUse, FolderLock, atomic_path, atomic_writer, write_json
+from leakyrnn.checkpoint import (CheckpointError, FolderInUse, atomic_path, atomic_writer, claim,
+                                 write_json)
 from leakyrnn.cli import (OneLineParser, choice, format_value, fresh_directory, listing, number, path_labels,
                           refuse_repeats, shortened)
+from leakyrnn.interrupts import run_tool
 
 CONTROLLERS = ("rnn", "cpg")
 BUNDLED_NETWORK = Path(biped.__file__).resolve().parent / "networks" / "walker.pt"
@@ -216,6 +218,10 @@ def speeds_of(walks: dict) -> dict:
 
 
 def main(argv=None) -> int:
+    return run_tool("walk.py", _main, argv)
+
+
+def _main(argv=None) -> int:
     args = parse_args(argv)
     try:
         if args.gif and not figures.animation.writers.is_available("pillow"):
@@ -235,11 +241,11 @@ def main(argv=None) -> int:
     try:
         walks, cpg = simulate(args, networks)
     except KeyboardInterrupt:
-        give_up(out, lock)
+        lock.remove()  # a walk that stops early leaves out as it found it
         print(f"walk.py: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
         return 130
     except ValueError as error:  # a network whose angles are not finite
-        give_up(out, lock)
+        lock.remove()
         print(f"walk.py: error: {error}", file=sys.stderr)
         return 2
     try:
@@ -252,13 +258,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"walk.py: interrupted while writing; {out} holds only the files that were complete", file=sys.stderr)
         return 130
-    except OSError as error:
-        print(f"walk.py: error: cannot write {out}: {error.strerror}; it holds only the files that were complete",
-              file=sys.stderr)
+    except (OSError, ValueError) as error:  # ValueError: a path that is not a regular file
+        print(f"walk.py: error: cannot write {out}: {getattr(error, 'strerror', None) or error}; it holds only "
+              f"the files that were complete", file=sys.stderr)
         return 2
     if len(walks) > 1:
         print(table)
-        give_up(out, lock)
+        lock.remove()
         print(f"results in {out}/: summary.json, speeds.md, {', '.join(pictures)}")
         return 0
     walk = next(iter(walks.values()))
@@ -272,24 +278,9 @@ def main(argv=None) -> int:
               f"distance {walk.distance[b].item():.2f} m in {args.seconds:g} s"
               + ("" if cpg is None else f" (CPG: {'FELL' if cpg.fell[b] else 'walked'}, "
                                         f"{cpg.speed[b].item():.3f} m/s, {cpg.distance[b].item():.2f} m)"))
-    give_up(out, lock)
+    lock.remove()
     print(f"results in {out}/: summary.json, {', '.join(pictures)}")
     return 0
-
-
-def claim(out: Path) -> FolderLock:
-    """Lock ``out`` for this walk; refuse it where another walk holds it or has written it meanwhile."""
-    lock = FolderLock(out)
-    if any(path.name != FolderLock.name for path in out.iterdir()):
-        lock.release()
-        raise FolderInUse(f"{out} was written by another walk meanwhile; choose another --out")
-    return lock
-
-
-def give_up(out: Path, lock: FolderLock) -> None:
-    """Unlock ``out`` and remove the lock file (a walk that stops early leaves ``out`` as it found it)."""
-    lock.release()
-    (out / FolderLock.name).unlink(missing_ok=True)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch.optim.optimizer import Optimizer, ParamsT
 
@@ -77,10 +79,10 @@ class DeltaBarDelta(Optimizer):
         error_cap: float | None = 5.0,
         theta: float = 0.0,
     ) -> None:
-        if not lr >= 0.0:
-            raise ValueError(f"lr (the initial learning rate) must be >= 0, got {lr}")
-        if not lam >= 0.0:
-            raise ValueError(f"lam (Λ, the error-to-increase factor) must be >= 0, got {lam}")
+        if not (lr >= 0.0 and math.isfinite(lr)):
+            raise ValueError(f"lr (the initial learning rate) must be a finite number >= 0, got {lr}")
+        if not (lam >= 0.0 and math.isfinite(lam)):
+            raise ValueError(f"lam (Λ, the error-to-increase factor) must be a finite number >= 0, got {lam}")
         if not 0.0 <= phi <= 1.0:
             raise ValueError(f"phi (φ, the multiplicative decrease) must satisfy 0 <= φ <= 1, got {phi}")
         if error_cap is not None and not error_cap > 0.0:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch.optim.optimizer import Optimizer, ParamsT
 
@@ -41,8 +43,8 @@ class Momentum(Optimizer):
     """
 
     def __init__(self, params: ParamsT, lr: float, momentum: float) -> None:
-        if not lr >= 0.0:
-            raise ValueError(f"lr (the learning constant c) must be >= 0, got {lr}")
+        if not (lr >= 0.0 and math.isfinite(lr)):
+            raise ValueError(f"lr (the learning constant c) must be a finite number >= 0, got {lr}")
         if not 0.0 <= momentum < 1.0:
             raise ValueError(f"momentum (the constant a) must satisfy 0 <= a < 1, got {momentum}")
         super().__init__(params, {"lr": lr, "momentum": momentum})
