@@ -31,6 +31,7 @@ the PD law as controller, the reference).
 import itertools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
 import torch
@@ -45,6 +46,7 @@ from .control import KD, KP, network_inputs
 from .task import biped_shape
 
 PD_LAWS = ("segment", "contact", "literal")
+SHIPPED_NETWORKS = Path(__file__).resolve().parent / "networks"  # the networks the package ships
 
 
 @dataclass
@@ -108,8 +110,10 @@ def pd_torques(q: torch.Tensor, qd: torch.Tensor, theta_ref: torch.Tensor, theta
 def load_network(path) -> LeakyRNN:
     """The 2-input, 4-output walking network of a biped training checkpoint (docs/biped.md#network), with the
     weights of its best training error (``best_model``; ``model``, the last weights, if absent).
-    Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint."""
-    payload = load_checkpoint(path, kind="biped")
+    Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint; a shipped network (one of
+    :data:`SHIPPED_NETWORKS`) must carry the digest it was saved with."""
+    shipped = Path(path).resolve().parent == SHIPPED_NETWORKS
+    payload = load_checkpoint(path, kind="biped", require_digest=shipped)
     config, weights = payload["config"], payload.get("best_model", payload["model"])
     hidden, shape = config.get("hidden"), biped_shape()
     try:

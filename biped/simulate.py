@@ -47,12 +47,12 @@ def out_of_bounds(result, fall_height: float = FALL_HEIGHT) -> list:
                                                     result.min_hip_height.tolist()):
         if not (math.isfinite(distance) and math.isfinite(speed) and math.isfinite(drift)):
             reasons.append("its state is not finite")
-        elif fell and lowest >= fall_height:
-            reasons.append("a step's state was not finite")
         elif drift > DRIFT_LIMIT:
             reasons.append(f"constraint drift {drift:.3g} m, over {DRIFT_LIMIT:g} m")
         elif abs(speed) > SPEED_LIMIT:
             reasons.append(f"speed {speed:.3g} m/s, over {SPEED_LIMIT:g} m/s")
+        elif fell and lowest >= fall_height:
+            reasons.append("a step's state was not finite")
         else:
             reasons.append(None)
     return reasons

@@ -100,7 +100,7 @@ def digest(payload) -> str:
 
 def append_to(path: str | os.PathLike):
     """``path`` opened to append text; refused (``NotAPlainFile``) where it is not a regular file."""
-    handle = os.open(check_plain(path, must_exist=True), os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK)
+    handle = os.open(check_plain(path), os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK)
     if not stat.S_ISREG(os.fstat(handle).st_mode):
         os.close(handle)
         check_plain(path)  # the refusal naming what it is
@@ -191,7 +191,7 @@ class FolderLock:
         """Whether ``folder``'s lock file is a regular file no process holds (left by one that ended)."""
         path = Path(folder) / cls.name
         try:
-            handle = os.open(check_plain(path, must_exist=True), os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+            handle = os.open(check_plain(path), os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
         except (OSError, NotAPlainFile):
             return False
         try:
@@ -268,6 +268,8 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
         data = read_bytes(path)
     except NotAPlainFile as error:
         raise CheckpointError(f"checkpoint {error}") from None
+    except FileNotFoundError:
+        raise CheckpointError(f"checkpoint {path} does not exist") from None
     except OSError as error:
         raise CheckpointError(f"checkpoint {path} cannot be read: {error.strerror or error}") from None
     try:

@@ -37,14 +37,12 @@ def _refusal(path: Path, kind: str) -> NotAPlainFile:
     return NotAPlainFile(f"{path} is {kind}, not a regular file ({remedy})")
 
 
-def check_plain(path: str | os.PathLike, must_exist: bool = False) -> Path:
-    """``path`` if it names a regular file, or nothing (unless ``must_exist``); else ``NotAPlainFile``."""
+def check_plain(path: str | os.PathLike) -> Path:
+    """``path`` if it names a regular file, or nothing; else ``NotAPlainFile``."""
     path = Path(path)
     try:
         mode = os.lstat(path).st_mode
     except FileNotFoundError:
-        if must_exist:
-            raise NotAPlainFile(f"{path} does not exist") from None
         return path
     kind = _kind(mode)
     if kind is not None:
@@ -53,8 +51,9 @@ def check_plain(path: str | os.PathLike, must_exist: bool = False) -> Path:
 
 
 def read_bytes(path: str | os.PathLike, limit: int = READ_LIMIT) -> bytes:
-    """The contents of the regular file ``path``, at most ``limit`` bytes (``NotAPlainFile`` otherwise)."""
-    path = check_plain(path, must_exist=True)
+    """The contents of the regular file ``path``, at most ``limit`` bytes (``NotAPlainFile`` otherwise;
+    ``FileNotFoundError`` where there is none)."""
+    path = check_plain(path)
     try:
         handle = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
     except OSError as error:

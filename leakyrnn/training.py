@@ -269,13 +269,13 @@ class CurveFile:
     they must be the rows the checkpoint vouches for: as many as it counted (``expected_rows``)
     and, for a checkpoint that has it, of the sha256 digest it holds (``expected_digest``) of the
     file's text as written; a file cut short or edited is refused, not continued.  A torn last
-    row (a crash during an append) is dropped.
+    row (a crash during an append) is dropped.  Without ``rewrite`` (a finished run) it is only checked.
     """
 
     header = ["epoch", "train_error", "test_error"]
 
     def __init__(self, path: Path, resume_epoch: int | None = None, expected_rows: int | None = None,
-                 expected_digest: str | None = None):
+                 expected_digest: str | None = None, rewrite: bool = True):
         self.path = path
         rows = []
         if resume_epoch is not None and path.exists():
@@ -284,14 +284,16 @@ class CurveFile:
         self.hasher = hashlib.sha256(text.encode())
         refusal = None
         if expected_rows is not None and len(rows) != expected_rows:
-            refusal = f"holds {len(rows)} of the {expected_rows} rows"
+            refusal = f"holds {len(rows)} of the {expected_rows} rows its checkpoint (epoch {resume_epoch}) was written after"
         elif expected_digest is not None and self.digest() != expected_digest:
-            refusal = f"holds {len(rows)} rows that differ from those (by their digest)"
+            refusal = (f"holds {len(rows)} rows up to epoch {resume_epoch}, but not those its checkpoint was written "
+                       f"after (their digest differs)")
         if refusal:
-            raise CheckpointError(f"{path} {refusal} its checkpoint (epoch {resume_epoch}) was written after: the "
-                                  f"file was cut short or edited; restore it, or train the run again in a new folder")
-        with atomic_writer(path) as file:
-            file.write(text.encode())
+            raise CheckpointError(f"{path} {refusal}: the file was cut short or edited; restore it, or train the "
+                                  f"run again in a new folder")
+        if rewrite:
+            with atomic_writer(path) as file:
+                file.write(text.encode())
         self.rows = len(rows)
 
     @staticmethod
@@ -387,9 +389,8 @@ class Run:
             self.untouched = self.begun and self.was_finished and (self.logdir / "summary.json").is_file()
             if not self.begun:
                 self.save_checkpoint(0, 0.0)
-            if not self.untouched:
-                self.curves = CurveFile(self.logdir / "curves.csv", *((self.start_epoch, *self.vouched)
-                                                                      if self.begun else ()))
+            self.curves = CurveFile(self.logdir / "curves.csv", *((self.start_epoch, *self.vouched)
+                                                                  if self.begun else ()), rewrite=not self.untouched)
         except BaseException:
             self.lock.release()
             raise

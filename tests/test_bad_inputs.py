@@ -7,9 +7,13 @@ import io
 import json
 import math
 import os
+import re
 import shutil
+import signal
+import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -17,14 +21,19 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+import keep_results  # noqa: E402
 from leakyrnn.commands import train  # noqa: E402
 from leakyrnn.commands import walk  # noqa: E402
-from biped import simulate_walkers  # noqa: E402
+from leakyrnn import report  # noqa: E402
+from biped import finetune, robustness, simulate_walkers  # noqa: E402
 from leakyrnn import LeakyRNN  # noqa: E402
 from leakyrnn.optim import DeltaBarDelta, Momentum  # noqa: E402
+from leakyrnn.clipping import clip_parameter_grad_norm_  # noqa: E402
+from leakyrnn.loss import pattern_cross_entropies, pattern_errors  # noqa: E402
 
 TRAIN_CASES = [
-    (["--epochs", "0"], "--epochs: must be a finite number in (0, inf)"),
+    (["--epochs", "0"], "--epochs: must be a finite number in (0, 2^63)"),
     (["--epochs", "-5"], "--epochs: must be"),
     (["--epochs", "ten"], "--epochs: expected an int"),
     (["--lr", "0"], "--lr: must be a finite number in (0, inf)"),
@@ -71,6 +80,13 @@ TRAIN_CASES = [
     (["--logdir", "/proc/leakyrnn-grid", "--lr", "0.1,0.3"], "cannot write /proc/leakyrnn-grid"),
     (["--resume", "--logdir", "nothing-here"], "--resume: nothing-here holds no run to continue (no checkpoint.pt)"),
     (["--resume", "--logdir", "nothing-here", "--lr", "0.1,0.3"], "--resume: nothing-here holds no grid to continue"),
+    (["--divergence-window", "1" + "0" * 400], "--divergence-window: must be a finite number in [0, 2^63), got "
+                                               "'1000000000000000000000000000000000000000…'"),
+    (["--seed", str(2 ** 64)], "--seed: must be a finite number in [0, 2^63), got '18446744073709551616'"),
+    (["--epochs", "1" * 5000], "--epochs: expected an int, got '1111111111111111111111111111111111111111'…"),
+    (["--population", "100000000"], "--population: must be a finite number in (0, 1025)"),
+    (["--study", "fig3.3", "--study", "fig3.6"], "--study is given twice; run one study at a time"),
+    (["--study", "fig3.3", "--resume"], "--resume: runs/studies/fig3.3 holds no study to continue"),
 ]
 WALK_CASES = [
     (["--u0", "nan"], "--u0: must be a finite number"),
@@ -82,8 +98,8 @@ WALK_CASES = [
     (["--pd-law", "joint"], "invalid choice 'joint'"),
     (["--integrator", "rk45"], "invalid choice 'rk45'"),
     (["--checkpoint", "/nonexistent/walker.pt"], "does not exist"),
-    (["--checkpoint", "/dev/null"], "checkpoint /dev/null is not a regular file"),
-    (["--checkpoint", "/tmp"], "checkpoint /tmp is a directory, not a checkpoint file"),
+    (["--checkpoint", "/dev/null"], "checkpoint /dev/null is a device, FIFO or socket, not a regular file"),
+    (["--checkpoint", "/tmp"], "checkpoint /tmp is a folder, not a regular file"),
     (["--seconds", "1e9"], "--seconds: must be a finite number in [0.01, 3600)"),
     (["--seconds", "1e-9"], "--seconds: must be a finite number in [0.01, 3600)"),
     (["--out", "/proc/leakyrnn-walk"], "cannot write /proc/leakyrnn-walk"),
@@ -197,6 +213,7 @@ def test_walk_py_draws_at_most_8_walkers(tmp_path, capsys):
 def test_walk_py_refuses_a_doctored_checkpoint_and_an_out_that_is_a_file(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     original = torch.load(walk.BUNDLED_NETWORK, weights_only=True)
+    del original["digest"]  # the changes below are made by hand
     for change, message in (
             (lambda c: c.pop("model"), "is not a leakyrnn training checkpoint (no 'model')"),
             (lambda c: c.update(config=list(c["config"])), "its config is a list, not a dict"),
@@ -236,6 +253,17 @@ LIBRARY_CASES = [
     (lambda: LeakyRNN(3, 5, 2, dt=1.0)(torch.zeros(4, 2, 7)), ValueError, "n_input = 3"),
     (lambda: Momentum([torch.zeros(2, requires_grad=True)], lr=0.1, momentum=1.0), ValueError, "momentum"),
     (lambda: DeltaBarDelta([torch.zeros(2, requires_grad=True)], lr=-1.0, lam=0.1), ValueError, "lr"),
+    (lambda: LeakyRNN(3, 5, 2, dt=1e308), ValueError, "dt (1e+308) must be at most 10000 times tau_min (0.05)"),
+    (lambda: Momentum([torch.zeros(2, requires_grad=True)], lr=math.inf, momentum=0.5), ValueError,
+     "lr (the learning constant c) must be a finite number >= 0, got inf"),
+    (lambda: DeltaBarDelta([torch.zeros(2, requires_grad=True)], lr=0.1, lam=math.inf), ValueError,
+     "lam (Λ, the error-to-increase factor) must be a finite number >= 0, got inf"),
+    (lambda: pattern_errors(torch.zeros(4, 2, 2), torch.zeros(4, 2, 1), 1.0), ValueError,
+     "outputs (4, 2, 2) and targets (4, 2, 1) must have the same shape"),
+    (lambda: pattern_cross_entropies(torch.full((4, 2, 2), 0.5), torch.full((4, 2, 2), 2.0), 1.0), ValueError,
+     "the cross-entropy cost (3.13) needs targets in [0, 1]"),
+    *[(lambda max_norm=max_norm: clip_parameter_grad_norm_([torch.zeros(2, requires_grad=True)], max_norm),
+       ValueError, "max_norm must be a finite positive number") for max_norm in (-1.0, math.nan, 0.0)],
     (lambda: simulate_walkers([math.nan], 0.01), ValueError, "u0 must be finite"),
     (lambda: simulate_walkers([5.0], -1.0), ValueError, "seconds must be positive"),
 ]
@@ -243,7 +271,7 @@ LIBRARY_CASES = [
 
 @pytest.mark.parametrize("call, error, message", LIBRARY_CASES)
 def test_library(call, error, message):
-    with pytest.raises(error, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(error, match=re.escape(message)):
         call()
 
 
@@ -345,6 +373,42 @@ def spoilt_cache():
     path.write_bytes(path.read_bytes()[:200])
 
 
+def fifo(name):
+    def setup():
+        Path(name).unlink(missing_ok=True)
+        os.mkfifo(name)
+    return setup
+
+
+def folder_in_place_of(name):
+    def setup():
+        Path(name).unlink()
+        Path(name).mkdir()
+    return setup
+
+
+def copied_row():
+    """The last row's errors replaced by the row before's: as many rows, in order, but not the curve."""
+    lines = Path("d/curves.csv").read_text().splitlines(keepends=True)
+    epoch = lines[-1].split(",")[0]
+    lines[-1] = epoch + "," + lines[-2].split(",", 1)[1]
+    Path("d/curves.csv").write_text("".join(lines))
+
+
+def text_as_best_error():
+    checkpoint = torch.load("d/checkpoint.pt", weights_only=True)
+    checkpoint["best"]["train_error"] = "low"
+    del checkpoint["digest"]  # made by hand, not by train.py
+    torch.save(checkpoint, "d/checkpoint.pt")
+
+
+def stale_lock(folder):
+    def setup():
+        Path(folder).mkdir()
+        (Path(folder) / "train.lock").write_text("")
+    return setup
+
+
 BIPED = ["--task", "biped", "--seconds", "0.3", "--epochs", "2", "--plot-every", "0", "--no-progress"]
 FOLDER_CASES = [
     ("--resume on a folder of results without checkpoint.pt", foreign_files,
@@ -362,8 +426,7 @@ FOLDER_CASES = [
      {}),
     ("--resume with curves.csv a symbolic link", then(made(), linked("curves.csv")),
      [*TINY, "--logdir", "d", "--resume"], 2,
-     "d/curves.csv is a symbolic link; a run's files must be regular files (remove the link, or choose another "
-     "folder)", {}),
+     "d/curves.csv is a symbolic link, not a regular file (remove the link, or choose another path)", {}),
     ("--resume with summary.json a symbolic link", then(made(), linked("summary.json")),
      [*TINY, "--logdir", "d", "--resume"], 2, "d/summary.json is a symbolic link", {}),
     ("--resume with train.lock a symbolic link", then(made(), linked("train.lock")),
@@ -395,6 +458,21 @@ FOLDER_CASES = [
      "--divergence-window 200) to judge it", {}),
     ("a cut biped data cache", spoilt_cache, [*BIPED, "--logdir", "d"], 0,
      "is unreadable (BadZipFile); recording the data again", {"LEAKYRNN_CACHE": "cache"}),
+    ("--resume with curves.csv a FIFO", then(made(), fifo("d/curves.csv")), [*TINY, "--logdir", "d", "--resume"], 2,
+     "d/curves.csv is a device, FIFO or socket, not a regular file (choose another path)", {}),
+    ("--resume with a row of curves.csv replaced by the row before's",
+     then(made("--epochs", "6", "--checkpoint-every", "6"), copied_row),
+     [*TINY, "--epochs", "6", "--checkpoint-every", "6", "--logdir", "d", "--resume"], 2,
+     "d/curves.csv holds 4 rows up to epoch 6, but not those its checkpoint was written after (their digest "
+     "differs): the file was cut short or edited", {}),
+    ("--resume with summary.json a folder", then(made(), folder_in_place_of("d/summary.json")),
+     [*TINY, "--logdir", "d", "--resume"], 2, "d/summary.json is a folder, not a regular file (choose another path)",
+     {}),
+    ("--resume with text as the checkpoint's best error", then(made(), text_as_best_error),
+     [*TINY, "--logdir", "d", "--resume"], 2,
+     "checkpoint d/checkpoint.pt does not fit this run (TypeError: its best train_error is a str, not a number)", {}),
+    ("a --logdir holding only a lock no process holds", stale_lock("d"), [*TINY, "--logdir", "d"], 0,
+     "results in d/", {}),
 ]
 
 
@@ -402,6 +480,7 @@ def doctored(name, change):
     def setup():
         network = torch.load(walk.BUNDLED_NETWORK, weights_only=True)
         network["best_model"] = {key: change(key, value) for key, value in network["best_model"].items()}
+        del network["digest"]  # made by hand
         torch.save(network, name)
     return setup
 
@@ -435,6 +514,68 @@ WALK_FOLDER_CASES = [
                                                      "--seconds", "2"], 0,
      "u0 = 5: FAILED, the simulation left physical bounds (constraint drift", {}),
     ("an --out another walk is writing", walk_in_progress, ["--controller", "cpg", *WALK], 0, "results in w-2/", {}),
+    ("an --out holding only a lock no process holds", stale_lock("w"), ["--controller", "cpg", *WALK], 0,
+     "results in w/", {}),
+    *[(f"a walk with {what}", lambda: None, ["--controller", "cpg", *flags, *WALK], 0,
+       f"u0 = {u0}: FAILED, the simulation left physical bounds (a step's state was not finite)", {})
+      for what, flags, u0 in (("--u0 1e308", ["--u0", "1e308"], "1e+308"), ("--push 0:1e308", ["--push", "0:1e308"], 5),
+                              ("--payload 1e308", ["--payload", "1e308"], 5))],
+]
+
+
+def with_runs(*setups):
+    def setup():
+        Path("runs").mkdir()
+        for step in setups:
+            step()
+    return setup
+
+
+def linked_file(name, target="victim.txt"):
+    def setup():
+        Path(target).write_text("not the run's\n")
+        Path(name).symlink_to(Path(target).absolute())
+    return setup
+
+
+def run_folder_with(curves_setup):
+    def setup():
+        Path("src/run").mkdir(parents=True)
+        Path("src/run/summary.json").write_text("{}\n")
+        curves_setup()
+    return setup
+
+
+REPORT = ["runs", "--no-pictures"]
+TOOL_FOLDER_CASES = [
+    (report, "report --out a FIFO", with_runs(fifo("out.md")), [*REPORT, "--out", "out.md"], 2,
+     "report: error: cannot write --out: out.md is a device, FIFO or socket, not a regular file", {}),
+    (report, "report --out /dev/null", with_runs(), [*REPORT, "--out", "/dev/null"], 2,
+     "report: error: cannot write --out: /dev/null is a device, FIFO or socket, not a regular file", {}),
+    (report, "report --out a symbolic link", with_runs(linked_file("out.md")), [*REPORT, "--out", "out.md"], 2,
+     "report: error: cannot write --out: out.md is a symbolic link, not a regular file", {}),
+    (report, "report --include /dev/zero", with_runs(), [*REPORT, "--out", "r.md", "--include", "/dev/zero"], 2,
+     "report: error: cannot read --include: /dev/zero is a device, FIFO or socket, not a regular file", {}),
+    (report, "report --include a FIFO", with_runs(fifo("evidence.md")),
+     [*REPORT, "--out", "r.md", "--include", "evidence.md"], 2,
+     "report: error: cannot read --include: evidence.md is a device, FIFO or socket, not a regular file", {}),
+    (keep_results, "keep_results with a run's curves.csv a symbolic link", run_folder_with(linked_file("src/run/curves.csv")),
+     ["src", "kept"], 2, "keep_results.py: error: src/run/curves.csv is a symbolic link, not a regular file", {}),
+    (keep_results, "keep_results with a run's curves.csv a FIFO", run_folder_with(fifo("src/run/curves.csv")),
+     ["src", "kept"], 2, "keep_results.py: error: src/run/curves.csv is a device, FIFO or socket", {}),
+    (keep_results, "keep_results with DEST a file", then(run_folder_with(lambda: Path("src/run/curves.csv").write_text("x")),
+                                                         lambda: Path("taken").write_text("a file")),
+     ["src", "taken"], 2, "keep_results.py: error: DEST taken is not a folder", {}),
+    (keep_results, "keep_results with DEST inside SOURCE", run_folder_with(lambda: Path("src/run/curves.csv").write_text("x")),
+     ["src", "src/kept"], 2, "keep_results.py: error: DEST src/kept lies inside SOURCE src; choose a DEST outside it", {}),
+    (keep_results, "keep_results with DEST that cannot be made", run_folder_with(lambda: Path("src/run/curves.csv").write_text("x")),
+     ["src", "/proc/kept"], 2, "keep_results.py: error: cannot write /proc/kept", {}),
+    (finetune, "finetune --population 100000000", lambda: None, ["--population", "100000000"], 2,
+     "argument --population: must be a finite number in [2, 1000)", {}),
+    (finetune, "finetune --sigma 1e308", lambda: None, ["--sigma", "1e308"], 2,
+     "argument --sigma: must be a finite number in (0, 10)", {}),
+    (finetune, "finetune --seed 2^40", lambda: None, ["--seed", str(2 ** 40)], 2,
+     "argument --seed: must be a finite number in [1, 2^32)", {}),
 ]
 
 
@@ -467,7 +608,7 @@ def test_two_walks_that_chose_one_out_at_once(tmp_path):
         walk.claim(tmp_path)
     (tmp_path / "summary.json").write_text("{}")
     first.release()
-    with pytest.raises(FolderInUse, match=f"{tmp_path} was written by another walk meanwhile; choose another --out"):
+    with pytest.raises(FolderInUse, match=f"{tmp_path} was written by another process meanwhile; choose another --out"):
         walk.claim(tmp_path)
 
 
@@ -491,7 +632,7 @@ def run_case(setup, argv, env, tool=train):
     return status, err.getvalue(), out.getvalue(), before, after
 
 
-CASES = [(train, *case) for case in FOLDER_CASES] + [(walk, *case) for case in WALK_FOLDER_CASES]
+CASES = [(train, *case) for case in FOLDER_CASES] + [(walk, *case) for case in WALK_FOLDER_CASES] + TOOL_FOLDER_CASES
 
 
 @pytest.mark.parametrize("tool, what, setup, argv, status, message, env", CASES, ids=[c[1] for c in CASES])
@@ -508,6 +649,178 @@ def test_folder_cases(tool, what, setup, argv, status, message, env, tmp_path, m
         assert after == before, "a refused command changed a file"
     else:
         assert message in err + out, err + out
+
+
+def stop_with(signum):
+    def stop(*args, **kwargs):
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        os.kill(os.getpid(), signum)
+        time.sleep(5)  # the handler interrupts this
+        raise AssertionError("SIGTERM did not interrupt the tool")
+    return stop
+
+
+# (tool, its prog, a function it calls early (module, name), its argv): Ctrl-C or SIGTERM there
+INTERRUPTED = [
+    (report, "python -m leakyrnn.report", (report, "build"), ["runs", "--out", "r.md", "--no-pictures"]),
+    (robustness, "python -m biped.robustness", (robustness, "run_scenarios"), ["--out", "bench"]),
+    (walk, "walk.py", (walk.closed_loop, "load_network"), ["--no-progress"]),
+    (keep_results, "keep_results.py", (keep_results, "keep"), ["runs", "kept"]),
+    (finetune, "python -m biped.finetune", (finetune.closed_loop, "load_network"), []),
+]
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["Ctrl-C", "SIGTERM"])
+@pytest.mark.parametrize("tool, prog, where, argv", INTERRUPTED, ids=[case[1] for case in INTERRUPTED])
+def test_every_tool_stops_in_one_line(tool, prog, where, argv, signum, status, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("runs").mkdir()
+    monkeypatch.setattr(*where, stop_with(signum))
+    handler = signal.getsignal(signal.SIGTERM)
+    got, err = run_tool(tool, argv, capsys)
+    assert got == status and err == f"{prog}: interrupted\n", err
+    assert signal.getsignal(signal.SIGTERM) is handler
+
+
+def test_a_closed_pipe_ends_quietly(capsys, monkeypatch):
+    from leakyrnn.interrupts import CLOSED_PIPE, run_tool as run
+
+    class ClosedPipe(io.StringIO):
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(sys, "stdout", ClosedPipe())
+    assert run("walk.py", lambda argv: print("u0 = 5: walked") or 0) == CLOSED_PIPE == 141
+    assert capsys.readouterr().err == ""
+
+
+def tool_process(argv, env=None, stdout=subprocess.PIPE):
+    return subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=stdout, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
+
+
+@pytest.mark.slow
+def test_walk_into_a_closed_pipe_exits_quietly(tmp_path):
+    """``walk.py … | head -1``: the pipe closes before walk.py's lines; no traceback, status 141."""
+    read, write = os.pipe()
+    os.close(read)
+    process = tool_process(["walk.py", "--controller", "cpg", "--seconds", "0.05", "--no-progress",
+                            "--out", str(tmp_path / "w")], stdout=write)
+    os.close(write)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 141 and err == "", err
+
+
+@pytest.mark.slow
+def test_a_name_the_terminal_cannot_encode_does_not_fail_the_closing_line(tmp_path):
+    process = tool_process(["train.py", *TINY, "--logdir", str(tmp_path / "rün")],
+                           env={"LC_ALL": "C", "PYTHONIOENCODING": "ascii"})
+    out, err = process.communicate(timeout=300)
+    assert process.returncode == 0, err
+    assert f"results in {tmp_path}/r\\xfcn/" in out and (tmp_path / "rün" / "summary.json").is_file()
+
+
+def files_and_times(folder: Path) -> dict:
+    return {path: (path.read_bytes(), path.stat().st_mtime_ns) for path in sorted(folder.rglob("*")) if path.is_file()}
+
+
+@pytest.mark.parametrize("flags", [[], GRID], ids=["run", "grid"])
+def test_resuming_a_finished_run_or_grid_touches_nothing(flags, tmp_path):
+    logdir = str(tmp_path / "d")
+    assert quietly([*TINY, *flags, "--logdir", logdir]) == 0
+    before = files_and_times(tmp_path)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        assert train.main([*TINY, *flags, "--logdir", logdir, "--resume"]) == 0
+    assert files_and_times(tmp_path) == before
+    assert "done after 4 epochs" in out.getvalue() or "too short to judge" in out.getvalue()
+
+
+@pytest.mark.slow
+def test_resuming_a_finished_study_touches_nothing(tmp_path):
+    study = ["--study", "fig3.9", "--epochs", "2", "--seed", "0", "--hidden", "6", "--no-progress",
+             "--logdir", str(tmp_path / "S")]
+    assert quietly(study) == 0
+    before = files_and_times(tmp_path)
+    assert quietly([*study, "--resume"]) == 0
+    assert files_and_times(tmp_path) == before
+
+
+def test_an_older_checkpoint_without_a_curves_digest_still_resumes(tmp_path):
+    """A checkpoint of an earlier version (no digest of itself or of curves.csv, no row count) resumes."""
+    logdir = tmp_path / "d"
+    assert quietly([*TINY, "--logdir", str(logdir)]) == 0
+    expected = (logdir / "curves.csv").read_bytes()
+    state = torch.load(logdir / "checkpoint.pt", weights_only=True)
+    assert len(state["curves_digest"]) == 64
+    for key in ("digest", "curves_digest", "curve_rows"):
+        state.pop(key)
+    torch.save(state, logdir / "checkpoint.pt")
+    (logdir / "summary.json").unlink()  # finished, but killed before its summary
+    assert quietly([*TINY, "--logdir", str(logdir), "--resume"]) == 0
+    assert (logdir / "curves.csv").read_bytes() == expected and (logdir / "summary.json").is_file()
+
+
+def test_finetune_takes_its_folders_lock(tmp_path, monkeypatch):
+    from leakyrnn.checkpoint import FolderInUse, FolderLock
+
+    seen = []
+
+    def run(objective, generations, sigma, seed, population, out, settings, payload):
+        with pytest.raises(FolderInUse):
+            FolderLock(out)
+        seen.append(out)
+        return {"best": {"objective": 0.0}, "start": {"objective": 0.0}, "evaluations": 0, "wall_s": 0.0}
+
+    monkeypatch.setattr(finetune, "run", run)
+    monkeypatch.setenv("LEAKYRNN_CACHE", str(tmp_path / "cache"))
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert finetune.main(["--seconds", "0.1", "--u0", str(finetune.TRAIN_U0[0]), "--out", str(tmp_path / "o")]) == 0
+    assert seen == [tmp_path / "o"]
+    FolderLock(tmp_path / "o").release()  # released at the end
+
+
+def test_shipped_networks_are_in_todays_layout_and_carry_a_digest(tmp_path, capsys, monkeypatch):
+    from biped import closed_loop
+    from leakyrnn.legacy import is_legacy
+
+    for path in sorted(closed_loop.SHIPPED_NETWORKS.glob("*.pt")):
+        payload = torch.load(path, weights_only=True)
+        assert "digest" in payload and not is_legacy(payload["model"]) and not is_legacy(payload["best_model"]), path
+    W = torch.load(walk.BUNDLED_NETWORK, weights_only=True)["best_model"]["W"]
+    data = walk.BUNDLED_NETWORK.read_bytes()
+    at = data.index(W.numpy().tobytes()) + 5
+    (tmp_path / "flipped.pt").write_bytes(data[:at] + bytes([data[at] ^ 0x01]) + data[at + 1:])
+    status, err = run_tool(walk, ["--checkpoint", str(tmp_path / "flipped.pt"), "--no-progress"], capsys)
+    assert one_line(status, err, "is corrupt: its tensors do not match the digest they were saved with"), err
+    payload = torch.load(walk.BUNDLED_NETWORK, weights_only=True)
+    del payload["digest"]
+    torch.save(payload, tmp_path / "walker.pt")
+    monkeypatch.setattr(closed_loop, "SHIPPED_NETWORKS", tmp_path)
+    status, err = run_tool(walk, ["--checkpoint", str(tmp_path / "walker.pt"), "--no-progress"], capsys)
+    assert one_line(status, err, "carries no digest; a shipped network must"), err
+
+
+def test_the_next_writer_of_a_folder_removes_stale_temporaries(tmp_path):
+    from leakyrnn.checkpoint import atomic_writer
+
+    dead = tmp_path / "postures.png.k2j4h5g6.999999999.tmp.png"  # no process has that id
+    mine = tmp_path / f"report.md.a1b2c3d4.{os.getpid()}.tmp"  # a writer still at work
+    earlier = tmp_path / "checkpoint.pt.x1y2.tmp"  # an earlier version's, without an id
+    for path in (dead, mine, earlier):
+        path.write_text("left")
+    with atomic_writer(tmp_path / "summary.json") as file:
+        file.write(b"{}")
+    assert sorted(path.name for path in tmp_path.iterdir()) == sorted([mine.name, "summary.json"])
+
+
+def test_a_logdir_of_dot_names_the_folder(tmp_path, monkeypatch, capsys):
+    (tmp_path / "work").mkdir()
+    (tmp_path / "work" / "notes.txt").write_text("mine")
+    monkeypatch.chdir(tmp_path / "work")
+    status, err = run_tool(train, [*TINY, "--logdir", "."], capsys)
+    assert status == 0 and (tmp_path / "work-2" / "summary.json").is_file(), err
 
 
 if __name__ == "__main__":  # the table of the closing note

@@ -101,22 +101,22 @@ def test_the_issue_case_passes_gradcheck_over_all_of_tau():
     assert torch.autograd.gradcheck(lambda t: functional_call(network, {"tau": t}, (inputs,))[0], (tau,))
 
 
-def test_the_bundled_walker_runs_as_its_stored_matrices_did():
-    """biped/networks/walker.pt holds W (N, N) and τ (N,) of the earlier layout; loaded, the network
-    runs bit for bit as the recursion over those stored matrices (input rows cut) does."""
+def test_the_bundled_walker_runs_as_its_stored_matrices_do():
+    """biped/networks/walker.pt holds today's layout, W (N - 2, N), τ (N - 2,) and input_tau (2,); loaded,
+    the network runs bit for bit as the recursion over the whole (N, N) W, input rows zero, does."""
     network = load_network(WALKER)
     stored = torch.load(WALKER, weights_only=True)["best_model"]
-    assert stored["W"].shape == (16, 16) and "input_tau" not in stored
-    weight = stored["W"].clone()
-    weight[:2] = 0
+    assert stored["W"].shape == (14, 16) and stored["input_tau"].shape == (2,)
+    weight = torch.cat([torch.zeros(2, 16, dtype=stored["W"].dtype), stored["W"]])
+    tau = torch.cat([stored["input_tau"], stored["tau"]])
     inputs = torch.rand(300, 3, 2, dtype=weight.dtype, generator=torch.Generator().manual_seed(4))
     y0 = torch.rand(3, 16, dtype=weight.dtype, generator=torch.Generator().manual_seed(5))
     with torch.no_grad():
-        expected = leaky_integrator(weight, stored["tau"], inputs, y0, network.dt, network.activation,
+        expected = leaky_integrator(weight, tau, inputs, y0, network.dt, network.activation,
                                     return_final=True)
         outputs, final = network.states(inputs, y0)[1:, :, network.output_slice], network(inputs, y0)[1]
     assert torch.equal(outputs, expected[0][..., network.output_slice]) and torch.equal(final, expected[1])
-    assert torch.equal(network.input_tau, stored["tau"][:2])
+    assert torch.equal(network.input_tau, stored["input_tau"])
 
 
 def test_a_state_dict_of_the_earlier_layout_loads_to_the_same_network():

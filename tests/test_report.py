@@ -111,4 +111,5 @@ def test_an_out_that_is_a_folder_is_one_line(runs_dir, tmp_path, capsys):
     (tmp_path / "taken.md").mkdir()
     assert report.main([str(runs_dir), "--out", str(tmp_path / "taken.md")]) == 2
     err = capsys.readouterr().err
-    assert err == f"report: error: cannot write {tmp_path / 'taken.md'} (or its pictures): Is a directory\n", err
+    assert err == (f"report: error: cannot write --out: {tmp_path / 'taken.md'} is a folder, not a regular file "
+                   f"(choose another path)\n"), err

@@ -455,8 +455,8 @@ def test_a_short_run_is_marked_too_short_to_judge(tmp_path, capsys):
 
 
 def test_a_file_size_limit_during_the_curves_rewrite_leaves_them_whole(tmp_path, capsys):
-    """ulimit -f: the resume of a finished run cannot rewrite curves.csv (exit 2); the file stays whole,
-    and a later resume changes nothing."""
+    """ulimit -f: the resume of a run that ended before its summary cannot rewrite curves.csv (exit 2);
+    the file stays whole, and a later resume changes nothing in it."""
     import resource
 
     logdir = tmp_path / "run"
@@ -465,6 +465,7 @@ def test_a_file_size_limit_during_the_curves_rewrite_leaves_them_whole(tmp_path,
     assert main(flags, capsys)[0] == 0
     before = (logdir / "curves.csv").read_bytes()
     assert len(before) > 8192
+    (logdir / "summary.json").unlink()  # killed after its last checkpoint: the resume rewrites the curves
 
     def limited():
         resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))

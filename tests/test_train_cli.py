@@ -54,7 +54,7 @@ def test_default_logdir_is_named_from_the_flags():
 
 
 BAD_FLAGS = [
-    (["--epochs", "0"], "--epochs: must be a finite number in (0, inf)"),
+    (["--epochs", "0"], "--epochs: must be a finite number in (0, 2^63)"),
     (["--lr", "-1"], "--lr: must be a finite number in (0, inf)"),
     (["--dt", "abc"], "--dt: expected a float"),
     (["--activation", "tanh"], "--activation: invalid choice 'tanh'"),

@@ -360,13 +360,13 @@ def main(argv=None) -> int:
 
 
 def _main(argv=None) -> int:
-    study, argv = split_study(sys.argv[1:] if argv is None else list(argv))
-    if study is not None:
-        try:
+    try:
+        study, argv = split_study(sys.argv[1:] if argv is None else list(argv))
+        if study is not None:
             return run_study(study, argv, main)
-        except ValueError as error:
-            print(f"train.py: error: {error}", file=sys.stderr)
-            return 2
+    except ValueError as error:
+        print(f"train.py: error: {error}", file=sys.stderr)
+        return 2
     args = parse_args(argv)
     kernels.set_num_threads(args.threads)
     folder = None  # the run's or grid's directory, once chosen
