@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from leakyrnn.checkpoint import FolderInUse, atomic_writer, folder_locked  # noqa: E402
+from leakyrnn.cli import error_exit  # noqa: E402
 from leakyrnn.interrupts import run_tool  # noqa: E402
 from leakyrnn.paths import check_plain, read_bytes  # noqa: E402
 
@@ -76,13 +77,8 @@ def _main(argv=None) -> int:
         parser.error(f"{args.source} is not a folder")
     try:
         count = keep(args.source, args.dest, args.checkpoints)
-    except (ValueError, FolderInUse) as error:
-        print(f"keep_results.py: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"keep_results.py: error: cannot write {error.filename or args.dest}: {error.strerror or error}",
-              file=sys.stderr)
-        return 2
+    except (ValueError, FolderInUse, OSError) as error:  # ValueError: a file that is not a regular one
+        return error_exit("keep_results.py", error, args.dest)
     print(f"kept {count} runs from {args.source} in {args.dest}")
     return 0
 

@@ -53,7 +53,7 @@ import torch
 
 from leakyrnn.checkpoint import (CheckpointError, FolderInUse, atomic_writer, claim, load_checkpoint, save_atomically,
                                  write_json)
-from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number, refuse_repeats
+from leakyrnn.cli import OneLineParser, choice, error_exit, fresh_directory, listing, number, refuse_repeats
 from leakyrnn.interrupts import run_tool
 from leakyrnn.loss import pattern_errors
 
@@ -306,13 +306,8 @@ def _main(argv=None) -> int:
         print(f"python -m biped.finetune: interrupted; {out}/checkpoint.pt holds the best network so far",
               file=sys.stderr)
         return 130
-    except ValueError as error:  # a candidate whose angles are not finite
-        print(f"python -m biped.finetune: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"python -m biped.finetune: error: cannot write {error.filename or out}: {error.strerror or error}",
-              file=sys.stderr)
-        return 2
+    except (ValueError, OSError) as error:  # ValueError: a candidate whose angles are not finite
+        return error_exit("python -m biped.finetune", error, out)
     finally:
         lock.release()
     print(f"best J {summary['best']['objective']:.6g} (start {summary['start']['objective']:.6g}) after "

@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from leakyrnn.checkpoint import CheckpointError, FolderInUse, atomic_writer, folder_locked  # noqa: E402
-from leakyrnn.cli import OneLineParser, choice, listing, number, path_labels, refuse_repeats  # noqa: E402
+from leakyrnn.cli import OneLineParser, choice, error_exit, listing, number, path_labels, refuse_repeats  # noqa: E402
 from leakyrnn.interrupts import run_tool  # noqa: E402
 
 from . import closed_loop  # noqa: E402
@@ -150,13 +150,8 @@ def _main(argv=None) -> int:
             with atomic_writer(args.out / "robustness.json") as file:
                 file.write(json.dumps({**checkpoints, "seconds": args.seconds, "rows": rows}, indent=1).encode())
             plot(rows, args.out / "robustness.png")
-    except FolderInUse as error:
-        print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError) as error:  # ValueError: a path that is not a regular file
-        print(f"python -m biped.robustness: error: cannot write {args.out}: "
-              f"{getattr(error, 'strerror', None) or error}", file=sys.stderr)
-        return 2
+    except (FolderInUse, OSError, ValueError) as error:  # ValueError: a path that is not a regular file
+        return error_exit("python -m biped.robustness", error, args.out)
     print(markdown_table(rows))
     print(fall_counts(rows))
     return 0

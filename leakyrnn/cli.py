@@ -8,6 +8,7 @@ import argparse
 import hashlib
 import math
 import os
+import sys
 from pathlib import Path
 
 from .checkpoint import FolderLock, is_temporary
@@ -48,6 +49,17 @@ def _shown(bound) -> str:
     if isinstance(bound, int) and bound >= 2 ** 20 and bound & (bound - 1) == 0:
         return f"2^{bound.bit_length() - 1}"
     return f"{bound:g}"
+
+
+def error_exit(prog: str, error: BaseException, writing=None) -> int:
+    """Say ``error`` in one line on stderr, an ``OSError`` as the file it could not write (``writing``
+    where it names none); return exit status 2."""
+    if isinstance(error, OSError):
+        message = f"cannot write {error.filename or writing}: {error.strerror or error}"
+    else:
+        message = str(error)
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return 2
 
 
 def choice(names):

@@ -33,7 +33,8 @@ import torch
 from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import FolderInUse, FolderLock, is_temporary
-from leakyrnn.cli import OneLineParser, choice, format_value, fresh_directory, listing, number, shortened
+from leakyrnn.cli import (OneLineParser, choice, error_exit, format_value, fresh_directory, listing, number,
+                          shortened)
 from leakyrnn.distributed import Sweep, environment_int
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
 from leakyrnn.interrupts import run_tool
@@ -434,13 +435,8 @@ def _main(argv=None) -> int:
         else:
             print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
         return 130
-    except (ValueError, TypeError, FolderInUse) as error:  # CheckpointError is a ValueError
-        print(f"train.py: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"train.py: error: cannot write {error.filename or folder}: {error.strerror or error}",
-              file=sys.stderr)
-        return 2
+    except (ValueError, TypeError, FolderInUse, OSError) as error:  # CheckpointError is a ValueError
+        return error_exit("train.py", error, folder)
     except MemoryError:
         print("train.py: error: out of memory; use a smaller --hidden, --population or a larger --dt",
               file=sys.stderr)
