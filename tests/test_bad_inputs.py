@@ -15,6 +15,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import pytest
 import torch
@@ -823,6 +824,11 @@ def test_a_logdir_of_dot_names_the_folder(tmp_path, monkeypatch, capsys):
     assert status == 0 and (tmp_path / "work-2" / "summary.json").is_file(), err
 
 
+def command(tool, argv) -> str:
+    """``tool argv`` as the table shows it: an argument past 40 characters cut."""
+    return " ".join([Path(tool.__file__).name, *(item if len(item) <= 40 else item[:40] + "…" for item in argv)])
+
+
 if __name__ == "__main__":  # the table of the closing note
     print("| input | message |\n|---|---|")
     for tool, cases, extra in ((train, TRAIN_CASES, ["--no-progress"]), (walk, WALK_CASES, ["--no-progress"])):
@@ -833,7 +839,7 @@ if __name__ == "__main__":  # the table of the closing note
                     tool.main([*argv, *extra])
                 except SystemExit:
                     pass
-            print(f"| `{Path(tool.__file__).name} {' '.join(argv)}` | {stderr.getvalue().strip()} |")
+            print(f"| `{command(tool, argv)}` | {stderr.getvalue().strip()} |")
     for call, error, _ in LIBRARY_CASES:
         try:
             call()
@@ -848,4 +854,12 @@ if __name__ == "__main__":  # the table of the closing note
         variables = "".join(f"{name}={value} " for name, value in env.items())
         lines = (err + out).strip().splitlines()
         shown = next((line for line in lines if message in line), lines[-1])
-        print(f"| {what}: `{variables}{Path(tool.__file__).name} {' '.join(argv)}` | {shown} |")
+        print(f"| {what}: `{variables}{command(tool, argv)}` | {shown} |")
+    for tool, prog, (module, name), argv in INTERRUPTED:
+        for signum, label in ((signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "SIGTERM")):
+            with tempfile.TemporaryDirectory() as folder, mock.patch.object(module, name, stop_with(signum)):
+                os.chdir(folder)
+                Path("runs").mkdir()
+                status, err, _, _, _ = run_case(lambda: None, argv, {}, tool)
+                os.chdir(home)
+            print(f"| {label} in `{command(tool, argv)}` | {err.strip()} (exit status {status}) |")
