@@ -117,29 +117,34 @@ def refuse_links(folder: str | os.PathLike, names) -> None:
                                   f"files (remove the link, or choose another folder)")
 
 
-TEMPORARY = re.compile(r"\.[A-Za-z0-9_]+(?:\.(?P<pid>\d+))?\.tmp(?:\.[A-Za-z0-9]+)?$")
+TEMPORARY = re.compile(r"\.[a-z0-9_]{8}\.(?P<pid>\d+)\.tmp(?:\.[A-Za-z0-9]+)?$")  # mkstemp's 8 characters, pid
 
 
-def is_temporary(name: str) -> bool:
-    """Whether ``name`` is an :func:`atomic_path` temporary's."""
-    return TEMPORARY.search(name) is not None
+def _earlier(name: str, files) -> bool:
+    """Whether ``name`` is an earlier version's temporary (``FILE.RANDOM.tmp``, no process id) of one of ``files``."""
+    return any(re.fullmatch(re.escape(file) + r"\.[a-z0-9_]+\.tmp", name) for file in files)
 
 
-def remove_stale_temporaries(folder: str | os.PathLike) -> None:
-    """Delete the temporaries of :func:`atomic_path` in ``folder`` whose process no longer runs (left
-    by a crash or SIGKILL); one without a process id is an earlier version's, and stale."""
-    with os.scandir(folder) as entries:
+def is_temporary(name: str, earlier_of=()) -> bool:
+    """Whether ``name`` is an :func:`atomic_path` temporary's, or an earlier version's of one of ``earlier_of``."""
+    return TEMPORARY.search(name) is not None or _earlier(name, earlier_of)
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, earlier_of=()) -> None:
+    """Delete the temporaries of :func:`atomic_path` in ``folder`` whose process no longer runs (left by a
+    crash or SIGKILL), and an earlier version's, which carry no process id, of the files ``earlier_of``
+    (a folder's own files, such as a run's, whose writer holds the folder's lock)."""
+    with contextlib.suppress(OSError), os.scandir(folder) as entries:  # a folder that cannot be listed: kept
         for entry in entries:
             found = TEMPORARY.search(entry.name)
-            if found and entry.is_file(follow_symlinks=False) and not _running(found["pid"]):
+            stale = not _running(int(found["pid"])) if found else _earlier(entry.name, earlier_of)
+            if stale and entry.is_file(follow_symlinks=False):
                 Path(entry.path).unlink(missing_ok=True)
 
 
-def _running(pid: str | None) -> bool:
-    if pid is None:
-        return False
+def _running(pid: int) -> bool:
     try:
-        os.kill(int(pid), 0)
+        os.kill(pid, 0)
     except (ProcessLookupError, OverflowError):
         return False
     except PermissionError:  # another user's

@@ -376,7 +376,7 @@ class Run:
         check_run_folder(self.logdir)
         self.lock = FolderLock(self.logdir)  # held until finish (or the process ends)
         try:
-            remove_stale_temporaries(self.logdir)
+            remove_stale_temporaries(self.logdir, RUN_FILES)
             if resume:
                 self._load(config)
             else:

@@ -808,12 +808,12 @@ def test_the_next_writer_of_a_folder_removes_stale_temporaries(tmp_path):
 
     dead = tmp_path / "postures.png.k2j4h5g6.999999999.tmp.png"  # no process has that id
     mine = tmp_path / f"report.md.a1b2c3d4.{os.getpid()}.tmp"  # a writer still at work
-    earlier = tmp_path / "checkpoint.pt.x1y2.tmp"  # an earlier version's, without an id
-    for path in (dead, mine, earlier):
+    theirs = tmp_path / "notes.draft.tmp"  # no temporary of this package's
+    for path in (dead, mine, theirs):
         path.write_text("left")
     with atomic_writer(tmp_path / "summary.json") as file:
         file.write(b"{}")
-    assert sorted(path.name for path in tmp_path.iterdir()) == sorted([mine.name, "summary.json"])
+    assert sorted(path.name for path in tmp_path.iterdir()) == sorted([mine.name, theirs.name, "summary.json"])
 
 
 def test_a_logdir_of_dot_names_the_folder(tmp_path, monkeypatch, capsys):

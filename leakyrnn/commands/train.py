@@ -43,7 +43,7 @@ from leakyrnn.studies import run_study, split_study
 from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
 from leakyrnn.tensorboard import write_grid_experiment, write_grid_session
-from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, TASK_DEFAULTS, UPDATES, TrainConfig,
+from leakyrnn.training import (BIPED_DT, LOSSES, OPTIMIZERS, RUN_FILES, TASK_DEFAULTS, UPDATES, TrainConfig,
                                TrainingInterrupted, fit, fit_population, parse_dropout)
 from biped.data import TARGETS
 from biped.task import biped_shape, biped_task
@@ -273,7 +273,7 @@ def continues(logdir: Path, in_grid: bool) -> bool:
     if os.path.lexists(logdir / "checkpoint.pt"):
         return True
     held = sorted(path.name for path in logdir.iterdir()
-                  if path.name != FolderLock.name and not is_temporary(path.name)) if logdir.is_dir() else []
+                  if path.name != FolderLock.name and not is_temporary(path.name, RUN_FILES)) if logdir.is_dir() else []
     runs = [path.parent.name for path in sorted(logdir.glob("*/checkpoint.pt"))] if held and not in_grid else []
     if runs:
         raise ValueError(f"--resume: {logdir} is a grid's folder (its runs: {', '.join(runs[:2])}"
