@@ -20,13 +20,12 @@ import json
 import math
 import os
 import re
-import stat
 import tempfile
 from pathlib import Path
 
 import torch
 
-from .paths import NotAPlainFile, check_plain, read_bytes
+from .paths import NotAPlainFile, check_opened, check_plain, read_bytes
 
 
 @contextlib.contextmanager
@@ -101,9 +100,11 @@ def digest(payload) -> str:
 def append_to(path: str | os.PathLike):
     """``path`` opened to append text; refused (``NotAPlainFile``) where it is not a regular file."""
     handle = os.open(check_plain(path), os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK)
-    if not stat.S_ISREG(os.fstat(handle).st_mode):
+    try:
+        check_opened(handle, path)
+    except BaseException:
         os.close(handle)
-        check_plain(path)  # the refusal naming what it is
+        raise
     return os.fdopen(handle, "a", newline="")
 
 
@@ -181,7 +182,7 @@ class FolderLock:
         handle = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
         self.file = os.fdopen(handle, "a")
         try:
-            check_plain(self.path)  # nothing else was put there meanwhile
+            check_opened(self.file.fileno(), self.path)
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self.file.close()

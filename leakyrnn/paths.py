@@ -50,6 +50,16 @@ def check_plain(path: str | os.PathLike) -> Path:
     return path
 
 
+def check_opened(handle: int, path: str | os.PathLike) -> os.stat_result:
+    """The status of the file ``handle``, opened from ``path``; ``NotAPlainFile`` where it is not a
+    regular file (what was opened is checked, whatever the path names by now)."""
+    info = os.fstat(handle)
+    kind = _kind(info.st_mode)
+    if kind is not None:
+        raise _refusal(Path(path), kind)
+    return info
+
+
 def read_bytes(path: str | os.PathLike, limit: int = READ_LIMIT) -> bytes:
     """The contents of the regular file ``path``, at most ``limit`` bytes (``NotAPlainFile`` otherwise;
     ``FileNotFoundError`` where there is none)."""
@@ -61,10 +71,7 @@ def read_bytes(path: str | os.PathLike, limit: int = READ_LIMIT) -> bytes:
             raise _refusal(path, "a symbolic link") from None
         raise
     with os.fdopen(handle, "rb") as file:
-        info = os.fstat(file.fileno())
-        kind = _kind(info.st_mode)
-        if kind is not None:
-            raise _refusal(path, kind)
+        info = check_opened(file.fileno(), path)
         if info.st_size > limit:
             raise NotAPlainFile(f"{path} holds {info.st_size} bytes, more than the {limit} a file read here may")
         data = file.read(limit + 1)
