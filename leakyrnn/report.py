@@ -23,7 +23,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from .checkpoint import atomic_writer, load_checkpoint
+from .checkpoint import FolderInUse, atomic_writer, folder_locked, load_checkpoint
 from .claims import CHECKS, Verdict, close, number
 from .comparison_figure import draw_configurations
 from .interrupts import run_tool
@@ -396,10 +396,12 @@ def _main(argv=None) -> int:
     command = shlex.join(["python", "-m", "leakyrnn.report", *map(str, args.runs_dirs),
                           *(item for path in args.include for item in ("--include", str(path)))])
     try:
-        text = build(args.runs_dirs, args.out, included, pictures=not args.no_pictures, command=command)
-        with atomic_writer(args.out) as file:
-            file.write((text + "\n").encode())
-    except ValueError as error:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        with folder_locked(args.out.parent):  # one report at a time writes there
+            text = build(args.runs_dirs, args.out, included, pictures=not args.no_pictures, command=command)
+            with atomic_writer(args.out) as file:
+                file.write((text + "\n").encode())
+    except (ValueError, FolderInUse) as error:
         print(f"report: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:

@@ -29,6 +29,7 @@ from leakyrnn.commands import walk  # noqa: E402
 from leakyrnn import report  # noqa: E402
 from biped import finetune, robustness, simulate_walkers  # noqa: E402
 from leakyrnn import LeakyRNN  # noqa: E402
+from leakyrnn.checkpoint import FolderLock  # noqa: E402
 from leakyrnn.optim import DeltaBarDelta, Momentum  # noqa: E402
 from leakyrnn.clipping import clip_parameter_grad_norm_  # noqa: E402
 from leakyrnn.loss import pattern_cross_entropies, pattern_errors  # noqa: E402
@@ -489,11 +490,12 @@ def doctored(name, change):
 HELD = []  # locks the cases hold, as another process would
 
 
-def walk_in_progress():
-    from leakyrnn.checkpoint import FolderLock
-
-    Path("w").mkdir()
-    HELD.append(FolderLock("w"))
+def in_progress(folder):
+    """A folder another process is writing: its lock held."""
+    def setup():
+        Path(folder).mkdir()
+        HELD.append(FolderLock(folder))
+    return setup
 
 
 WALK = ["--seconds", "0.5", "--no-progress", "--out", "w"]
@@ -514,7 +516,7 @@ WALK_FOLDER_CASES = [
     ("a ground too stiff to simulate", lambda: None, ["--controller", "cpg", "--ground-stiffness", "1e12", *WALK,
                                                      "--seconds", "2"], 0,
      "u0 = 5: FAILED, the simulation left physical bounds (constraint drift", {}),
-    ("an --out another walk is writing", walk_in_progress, ["--controller", "cpg", *WALK], 0, "results in w-2/", {}),
+    ("an --out another walk is writing", in_progress("w"), ["--controller", "cpg", *WALK], 0, "results in w-2/", {}),
     ("an --out holding only a lock no process holds", stale_lock("w"), ["--controller", "cpg", *WALK], 0,
      "results in w/", {}),
     *[(f"a walk with {what}", lambda: None, ["--controller", "cpg", *flags, *WALK], 0,
@@ -560,6 +562,8 @@ TOOL_FOLDER_CASES = [
     (report, "report --include a FIFO", with_runs(fifo("evidence.md")),
      [*REPORT, "--out", "r.md", "--include", "evidence.md"], 2,
      "report: error: cannot read --include: evidence.md is a device, FIFO or socket, not a regular file", {}),
+    (report, "report --out a folder another report is writing", with_runs(in_progress("out")),
+     [*REPORT, "--out", "out/r.md"], 2, "report: error: out is being written by another process", {}),
     (keep_results, "keep_results with a run's curves.csv a symbolic link", run_folder_with(linked_file("src/run/curves.csv")),
      ["src", "kept"], 2, "keep_results.py: error: src/run/curves.csv is a symbolic link, not a regular file", {}),
     (keep_results, "keep_results with a run's curves.csv a FIFO", run_folder_with(fifo("src/run/curves.csv")),
@@ -764,7 +768,7 @@ def test_an_older_checkpoint_without_a_curves_digest_still_resumes(tmp_path):
 
 
 def test_finetune_takes_its_folders_lock(tmp_path, monkeypatch):
-    from leakyrnn.checkpoint import FolderInUse, FolderLock
+    from leakyrnn.checkpoint import FolderInUse
 
     seen = []
 
