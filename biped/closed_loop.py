@@ -112,10 +112,10 @@ def load_network(path) -> LeakyRNN:
     weights of its best training error (``best_model``; ``model``, the last weights, if absent).
     Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint; a shipped network (one of
     :data:`SHIPPED_NETWORKS`) must carry the digest it was saved with."""
-    shipped = Path(path).resolve().parent == SHIPPED_NETWORKS
-    payload = load_checkpoint(path, kind="biped", require_digest=shipped)
+    shipped, shape = Path(path).resolve().parent == SHIPPED_NETWORKS, biped_shape()
+    payload = load_checkpoint(path, kind="biped", require_digest=shipped, n_input=shape.n_input)
     config, weights = payload["config"], payload.get("best_model", payload["model"])
-    hidden, shape = config.get("hidden"), biped_shape()
+    hidden = config.get("hidden")
     try:
         if not isinstance(hidden, int) or weights["W"].shape[-1] != shape.neurons(hidden):  # W: trained rows × N
             raise ValueError("its W does not fit its config's hidden size")

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import torch
 
+from .legacy import upgrade_checkpoint_
 from .paths import NotAPlainFile, check_opened, check_plain, read_bytes
 
 
@@ -259,7 +260,8 @@ class CheckpointError(ValueError):
 
 
 def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
-                    keys: tuple[str, ...] = ("config", "model"), require_digest: bool = False) -> dict:
+                    keys: tuple[str, ...] = ("config", "model"), require_digest: bool = False,
+                    n_input: int | None = None) -> dict:
     """Load a checkpoint written by this package; ``kind`` checks what it holds (e.g. its task).
 
     The file is unpickled with ``torch.load(weights_only=True)``: only tensors and plain
@@ -267,7 +269,9 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
     foreign or malicious pickle is refused before any of its code can run.  ``keys`` are the
     entries the caller needs; ``config`` must be a dict.  ``path`` must be a regular file
     (:func:`~leakyrnn.paths.read_bytes`); a digest, where the file has one, must match, and with
-    ``require_digest`` (a shipped network's) the file must have one.
+    ``require_digest`` (a shipped network's) the file must have one.  With ``n_input`` (the network's
+    input neurons) a checkpoint of the earlier W/τ layout is returned in today's
+    (:func:`~leakyrnn.legacy.upgrade_checkpoint_`).
     """
     path = Path(path)
     try:
@@ -302,4 +306,10 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None,
     if "digest" in payload and payload["digest"] != digest(payload):  # older checkpoints have none
         raise CheckpointError(f"checkpoint {path} is corrupt: its tensors do not match the digest they were "
                               f"saved with")
+    if n_input is not None:
+        try:
+            upgrade_checkpoint_(payload, n_input)
+        except (KeyError, TypeError, AttributeError, IndexError) as error:
+            raise CheckpointError(f"checkpoint {path} holds no network of a known layout ({type(error).__name__})"
+                                  ) from None
     return payload

@@ -1,4 +1,5 @@
-"""Checkpoints of the earlier parameter layout, read into today's (docs/model.md#fixed-input-neurons).
+"""Checkpoints of the earlier parameter layout, read into today's (docs/model.md#fixed-input-neurons)
+by :func:`~leakyrnn.checkpoint.load_checkpoint` (:func:`upgrade_checkpoint_`), not by the network.
 
 A LeakyRNN used to hold W as the whole (N, N) matrix, whose input rows were zero and masked,
 and τ as all N time constants, the input neurons' never trained.  Now the input neurons'
@@ -27,6 +28,19 @@ def upgrade_state_dict_(state: dict, n_input: int, prefix: str = "") -> None:
     if weight.dim() == 2 and weight.shape[0] == weight.shape[1] == tau.shape[-1]:
         state[prefix + "W"], state[prefix + "tau"] = weight[n_input:], tau[n_input:]
         state[prefix + "input_tau"] = tau[:n_input]
+
+
+def upgrade_checkpoint_(payload: dict, n_input: int) -> None:
+    """A checkpoint's networks (``model``, ``best_model``) and optimizer state of the earlier layout, in
+    place, in today's; a checkpoint of today's layout is left as it is."""
+    if not is_legacy(payload["model"]):
+        return
+    n_neurons = payload["model"]["W"].shape[-1]
+    for key in ("model", "best_model"):
+        if key in payload:
+            upgrade_state_dict_(payload[key], n_input)
+    if "optimizer" in payload:
+        upgrade_optimizer_state_(payload["optimizer"], n_input, n_neurons)
 
 
 def upgrade_optimizer_state_(state: dict, n_input: int, n_neurons: int) -> None:

@@ -9,7 +9,6 @@ from torch import nn
 
 from .activations import Activation, get_activation
 from .functional import leaky_integrator
-from .legacy import upgrade_state_dict_
 from .tau_floor import TimeConstants, project_
 
 MAX_STEP_RATIO = 1e4  # dt / tau_min: beyond, an Euler step multiplies the leak (1 - dt/τ) by more than this
@@ -177,7 +176,6 @@ class LeakyRNN(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         floor = self.tau_min
-        upgrade_state_dict_(state_dict, self.n_input, prefix)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
         self._restore_derived_state(floor)
         self.project_tau_()

@@ -67,7 +67,6 @@ from .checkpoint import (CheckpointError, FolderLock, append_to, atomic_writer, 
 from .clipping import clip_parameter_grad_norm_
 from .dropout import GroupAlternation, RandomIsolation, keep_frozen
 from .loss import check_cross_entropy_activation, pattern_cross_entropies, pattern_errors
-from .legacy import is_legacy, upgrade_optimizer_state_, upgrade_state_dict_
 from .network import LeakyRNN
 from .optim import DeltaBarDelta, Momentum
 from .paths import check_plain, read_text
@@ -418,7 +417,7 @@ class Run:
 
     def _load(self, config: TrainConfig) -> None:
         path = self.logdir / "checkpoint.pt"
-        state = load_checkpoint(path, kind=config.task, keys=CHECKPOINT_KEYS)
+        state = load_checkpoint(path, kind=config.task, keys=CHECKPOINT_KEYS, n_input=self.network.n_input)
         try:
             same = TrainConfig.from_dict(state["config"]) == config
         except (TypeError, ValueError):
@@ -427,11 +426,6 @@ class Run:
             raise CheckpointError(f"checkpoint {path} was written with another configuration; "
                                   f"resume with the same flags")
         try:
-            if is_legacy(state["model"]):  # written before the input neurons' entries left W and τ
-                network = self.network
-                upgrade_state_dict_(state["model"], network.n_input)
-                upgrade_state_dict_(state["best_model"], network.n_input)
-                upgrade_optimizer_state_(state["optimizer"], network.n_input, network.n_neurons)
             self.network.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
             self.start_epoch, self.elapsed = int(state["epoch"]), float(state["elapsed_s"])

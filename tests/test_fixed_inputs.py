@@ -7,6 +7,7 @@ from torch.func import functional_call
 
 from biped.closed_loop import load_network
 from leakyrnn import LeakyRNN
+from leakyrnn.checkpoint import load_checkpoint
 from leakyrnn.functional import leaky_integrator
 from leakyrnn.legacy import upgrade_optimizer_state_
 from leakyrnn.network import effective_tau, effective_weight
@@ -119,11 +120,14 @@ def test_the_bundled_walker_runs_as_its_stored_matrices_do():
     assert torch.equal(network.input_tau, stored["input_tau"])
 
 
-def test_a_state_dict_of_the_earlier_layout_loads_to_the_same_network():
+def test_a_checkpoint_of_the_earlier_layout_loads_to_the_same_network(tmp_path):
     network = make()
     old = {"W": network.effective_weight().detach(), "tau": network.effective_tau().detach()}
     twin = LeakyRNN(2, 3, 1, dt=0.5, dtype=DOUBLE, generator=torch.Generator().manual_seed(9))
-    twin.load_state_dict(old)
+    with pytest.raises(RuntimeError):  # the network itself takes today's layout only
+        twin.load_state_dict(old)
+    torch.save({"config": {}, "model": old}, tmp_path / "old.pt")
+    twin.load_state_dict(load_checkpoint(tmp_path / "old.pt", n_input=2)["model"])
     for name, value in network.state_dict().items():
         assert torch.equal(twin.state_dict()[name], value), name
     momentum = {"state": {0: {"momentum_buffer": torch.ones(6, 6)}, 1: {"momentum_buffer": torch.ones(6)}}}
