@@ -31,6 +31,7 @@ the PD law as controller, the reference).
 import itertools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
 import torch
@@ -40,11 +41,14 @@ from leakyrnn.network import LeakyRNN
 
 from . import body as bd
 from . import simulate as sim
+
 from .integrators import check_dt, check_integrator
 from .control import KD, KP, network_inputs
 from .task import biped_shape
 
 PD_LAWS = ("segment", "contact", "literal")
+SHIPPED_NETWORKS = Path(__file__).resolve().parent / "networks"  # the networks the package ships
+BUNDLED_NETWORK = SHIPPED_NETWORKS / "walker.pt"  # the walker walk.py drives by default
 
 
 @dataclass
@@ -108,10 +112,12 @@ def pd_torques(q: torch.Tensor, qd: torch.Tensor, theta_ref: torch.Tensor, theta
 def load_network(path) -> LeakyRNN:
     """The 2-input, 4-output walking network of a biped training checkpoint (docs/biped.md#network), with the
     weights of its best training error (``best_model``; ``model``, the last weights, if absent).
-    Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint."""
-    payload = load_checkpoint(path, kind="biped")
+    Raises ``CheckpointError`` for a missing, corrupt or non-biped checkpoint; a shipped network (one of
+    :data:`SHIPPED_NETWORKS`) must carry the digest it was saved with."""
+    shipped, shape = Path(path).resolve().parent == SHIPPED_NETWORKS, biped_shape()
+    payload = load_checkpoint(path, kind="biped", require_digest=shipped, n_input=shape.n_input)
     config, weights = payload["config"], payload.get("best_model", payload["model"])
-    hidden, shape = config.get("hidden"), biped_shape()
+    hidden = config.get("hidden")
     try:
         if not isinstance(hidden, int) or weights["W"].shape[-1] != shape.neurons(hidden):  # W: trained rows × N
             raise ValueError("its W does not fit its config's hidden size")
@@ -151,7 +157,7 @@ def track_reference(reference: torch.Tensor, reference_hz: float, seconds: float
                     u0: Optional[Union[Sequence[float], torch.Tensor]] = None, pd_law: str = "segment",
                     kp: float = KP, kd: float = KD, dt: float = 1e-4, integrator: str = "rk4",
                     record_hz: float = 100.0, body: bd.BodyParams = bd.BodyParams(), backend: str = "auto",
-                    fall_height: float = 0.6, pushes: Sequence = (),
+                    fall_height: float = sim.FALL_HEIGHT, pushes: Sequence = (),
                     progress: Optional[Callable[[int, int], None]] = None,
                     observe: Optional[Callable[[int, bd.BodyState], None]] = None) -> ClosedLoopResult:
     """Walk B bipeds from the standing start for ``seconds``, each following its column of

@@ -9,8 +9,9 @@ from torch import nn
 
 from .activations import Activation, get_activation
 from .functional import leaky_integrator
-from .legacy import upgrade_state_dict_
 from .tau_floor import TimeConstants, project_
+
+MAX_STEP_RATIO = 1e4  # dt / tau_min: beyond, an Euler step multiplies the leak (1 - dt/τ) by more than this
 
 
 def _check_positive(name: str, value, allow_none: bool = False) -> None:
@@ -113,6 +114,9 @@ class LeakyRNN(nn.Module):
         if segment_length is not None:
             _check_count("segment_length", segment_length, 1)
         _check_positive("init_range", init_range)
+        if not dt <= MAX_STEP_RATIO * tau_min:
+            raise ValueError(f"dt ({dt}) must be at most {MAX_STEP_RATIO:g} times tau_min ({tau_min}): an Euler step "
+                             f"that long multiplies a neuron's leak by more than {MAX_STEP_RATIO:g}")
         if tau_init < tau_min:
             raise ValueError(f"tau_init ({tau_init}) must be >= tau_min ({tau_min})")
         if dtype is not None and not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
@@ -172,7 +176,6 @@ class LeakyRNN(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         floor = self.tau_min
-        upgrade_state_dict_(state_dict, self.n_input, prefix)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
         self._restore_derived_state(floor)
         self.project_tau_()

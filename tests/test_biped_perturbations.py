@@ -164,7 +164,7 @@ def test_bad_perturbations_are_refused():
 
 
 def test_robustness_bench_tabulates_and_plots(tmp_path):
-    from biped import robustness
+    from thesis import robustness
     from leakyrnn.network import LeakyRNN
     network = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64)
     scenarios = [("kick", [(0.01, 1.0)], {}), ("slope", [], {"slope": math.radians(3)})]
@@ -179,7 +179,7 @@ def test_robustness_bench_tabulates_and_plots(tmp_path):
 
 
 def test_robustness_bench_sets_networks_side_by_side(tmp_path, capsys):
-    from biped import robustness
+    from thesis import robustness
     from leakyrnn.network import LeakyRNN
     old = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64)
     new = LeakyRNN(2, 10, 4, dt=0.01, activation="relu", dtype=torch.float64,

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from leakyrnn import claims
+from thesis import claims
 
 SEEDS = (0, 1, 2, 3)
 EPOCHS = list(range(0, 20001, 500))  # epoch 0: the untrained network, error E0 = 5 (level L = 1)

@@ -6,7 +6,9 @@ import json
 import pytest
 import torch
 
-from biped import closed_loop, finetune
+from biped import closed_loop
+
+from thesis import finetune
 from biped.simulate import simulate_walkers
 from biped.task import biped_task
 from leakyrnn.loss import pattern_errors

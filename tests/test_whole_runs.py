@@ -2,12 +2,13 @@
 scored as dropout is (docs/model.md#dropout): each against what it must equal."""
 
 import csv
+import dataclasses
 import json
 
 import pytest
 import torch
 
-from leakyrnn import LeakyRNN
+from leakyrnn import LeakyRNN, training
 from leakyrnn.checkpoint import load_checkpoint
 from leakyrnn.dropout import GroupAlternation, RandomIsolation
 from leakyrnn.loss import pattern_errors
@@ -44,12 +45,23 @@ def test_every_study_runs_its_runs_their_whole_length(tmp_path):
         assert argv[argv.index("--early-stop") + 1] == "off"
 
 
-def test_a_resume_may_turn_early_stop_off(tmp_path):
+def test_a_resume_may_turn_early_stop_off(tmp_path, monkeypatch):
+    """Whether a run stops early decides when it ends, not how it trains: a resume may change it."""
     first = config(epochs=60)
-    fit(first, TASK, tmp_path / "a", progress=False)
-    summary = fit(TrainConfig(**{**first.__dict__, "early_stop": False}), TASK, tmp_path / "a", progress=False,
-                  resume=True)
+    check = training.Run.check_divergence
+
+    def interrupted_at_epoch_40(self, loss, epoch):
+        if epoch == 40:
+            raise KeyboardInterrupt
+        return check(self, loss, epoch)
+    monkeypatch.setattr(training.Run, "check_divergence", interrupted_at_epoch_40)
+    with pytest.raises(training.TrainingInterrupted):
+        fit(first, TASK, tmp_path / "a", progress=False)  # its checkpoint is epoch 30's
+    monkeypatch.setattr(training.Run, "check_divergence", check)
+    summary = fit(dataclasses.replace(first, early_stop=False), TASK, tmp_path / "a", progress=False, resume=True)
     assert summary["config"]["early_stop"] is False and summary["epochs_run"] == 60
+    fit(first, TASK, tmp_path / "b", progress=False)
+    assert curves_text(tmp_path / "a") == curves_text(tmp_path / "b")
 
 
 @pytest.mark.parametrize("reading, factor", [({"cost_patterns": "sum"}, 2.0),  # 2 patterns

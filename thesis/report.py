@@ -24,9 +24,11 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from leakyrnn.checkpoint import atomic_writer, load_checkpoint
+from leakyrnn.checkpoint import FolderInUse, atomic_writer, folder_locked, load_checkpoint
 from .claims import CHECKS, Verdict, close, number, verdicts_of
 from .comparison_figure import draw_configurations
+from leakyrnn.interrupts import run_tool
+from leakyrnn.paths import check_plain, read_text
 from .studies import STUDIES, Study
 from .tables_figure import draw_tables
 from leakyrnn.training import CHECKPOINT_KEYS, TrainConfig, read_curves
@@ -63,7 +65,7 @@ def read_summary(path: Path) -> dict:
     """summary.json, whether it writes NaN/Infinity (Python's json) or null; a ``ValueError`` naming
     the file where it is unreadable, torn or not a run's summary."""
     try:
-        summary = json.loads(path.read_text())
+        summary = json.loads(read_text(path))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ValueError(f"{path} is not a readable summary ({type(error).__name__})") from None
     if not isinstance(summary, dict) or not isinstance(summary.get("config"), dict):
@@ -437,13 +439,21 @@ def build(runs_dirs, out: Path, extra_sections: list[str] = (), pictures: bool =
     return "\n".join(head + sections + list(extra_sections))
 
 
+INCLUDE_LIMIT = 16 << 20  # bytes of an --include file
+
+
 def main(argv=None) -> int:
+    return run_tool("python -m thesis.report", _main, argv)
+
+
+def _main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m thesis.report", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs_dirs", type=Path, nargs="+", help="folders holding one folder per study")
     parser.add_argument("--out", type=Path, default=Path("docs/reproduction.md"))
     parser.add_argument("--include", type=Path, action="append", default=[],
-                        help="a markdown file to insert after the introduction (generated evidence)")
+                        help="a markdown file to insert after the introduction (generated evidence; "
+                             f"at most {INCLUDE_LIMIT >> 20} MiB)")
     parser.add_argument("--no-pictures", action="store_true", help="write the text only (the pictures stay)")
     parser.add_argument("--label", default="", help="the reading of RUNS_DIR's runs, in words (default: its path)")
     parser.add_argument("--other", type=Path, default=None,
@@ -460,8 +470,13 @@ def main(argv=None) -> int:
             print(f"report: error: {runs_dir} is not a folder of study runs", file=sys.stderr)
             return 2
     try:
-        included = [path.read_text() for path in args.include]
-    except (OSError, UnicodeDecodeError) as error:
+        check_plain(args.out)
+    except ValueError as error:
+        print(f"report: error: cannot write --out: {error}", file=sys.stderr)
+        return 2
+    try:
+        included = [read_text(path, INCLUDE_LIMIT) for path in args.include]
+    except (OSError, ValueError) as error:  # ValueError: not a regular file, too large, not UTF-8
         print(f"report: error: cannot read --include: {getattr(error, 'strerror', None) or error}", file=sys.stderr)
         return 2
     options = [*(["--label", args.label] if args.label else []),
@@ -471,12 +486,14 @@ def main(argv=None) -> int:
     command = shlex.join(["python", "-m", "thesis.report", *map(str, args.runs_dirs),
                           *(item for path in args.include for item in ("--include", str(path))), *options])
     try:
-        text = build(args.runs_dirs, args.out, included, pictures=not args.no_pictures, command=command,
-                     label=args.label, other=args.other, other_label=args.other_label,
-                     calibrated=tuple(args.calibrated))
-        with atomic_writer(args.out) as file:
-            file.write((text + "\n").encode())
-    except ValueError as error:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        with folder_locked(args.out.parent):  # one report at a time writes there
+            text = build(args.runs_dirs, args.out, included, pictures=not args.no_pictures, command=command,
+                         label=args.label, other=args.other, other_label=args.other_label,
+                         calibrated=tuple(args.calibrated))
+            with atomic_writer(args.out) as file:
+                file.write((text + "\n").encode())
+    except (ValueError, FolderInUse) as error:
         print(f"report: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:

@@ -25,14 +25,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from leakyrnn.checkpoint import CheckpointError, atomic_writer  # noqa: E402
-from thesis.cli import OneLineParser, choice, listing, number, path_labels, refuse_repeats  # noqa: E402
+from leakyrnn.checkpoint import CheckpointError, FolderInUse, atomic_writer, folder_locked  # noqa: E402
+from thesis.cli import OneLineParser, choice, error_exit, listing, number, path_labels, refuse_repeats  # noqa: E402
+from leakyrnn.interrupts import run_tool  # noqa: E402
 
-from biped import closed_loop  # noqa: E402
+from biped import closed_loop
+from biped.closed_loop import BUNDLED_NETWORK  # noqa: E402
 from biped.body import BodyParams  # noqa: E402
 from biped.simulate import out_of_bounds, simulate_walkers  # noqa: E402
 
-BUNDLED_NETWORK = Path(__file__).resolve().parent / "networks" / "walker.pt"
 PUSH_TIME = 3.0
 # (label, pushes [(time, dv)], body changes): the nominal walk, then one perturbation each.
 SCENARIOS = ([("nominal", [], {})]
@@ -114,6 +115,10 @@ def plot(rows: list, path: Path) -> None:
 
 
 def main(argv=None) -> int:
+    return run_tool("python -m thesis.robustness", _main, argv)
+
+
+def _main(argv=None) -> int:
     parser = OneLineParser(prog="python -m thesis.robustness", description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, nargs="+", default=[BUNDLED_NETWORK], metavar="PATH",
@@ -140,9 +145,13 @@ def main(argv=None) -> int:
         return 2
     checkpoints = ({"checkpoint": str(args.checkpoint[0])} if len(args.checkpoint) == 1
                    else {"checkpoints": dict(zip(labels, map(str, args.checkpoint)))})
-    with atomic_writer(args.out / "robustness.json") as file:
-        file.write(json.dumps({**checkpoints, "seconds": args.seconds, "rows": rows}, indent=1).encode())
-    plot(rows, args.out / "robustness.png")
+    try:
+        with folder_locked(args.out):
+            with atomic_writer(args.out / "robustness.json") as file:
+                file.write(json.dumps({**checkpoints, "seconds": args.seconds, "rows": rows}, indent=1).encode())
+            plot(rows, args.out / "robustness.png")
+    except (FolderInUse, OSError, ValueError) as error:  # ValueError: a path that is not a regular file
+        return error_exit("python -m thesis.robustness", error, args.out)
     print(markdown_table(rows))
     print(fall_counts(rows))
     return 0
