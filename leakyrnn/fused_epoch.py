@@ -42,7 +42,7 @@ counts = {"fused": 0, "general": 0}  # epochs trained by each path in this proce
 
 def set_enabled(flag: bool) -> bool:
     """Let populations take the fused path (the default) or not; returns the previous setting."""
-    previous = kernel_state.get("fused_epoch", True)
+    previous = kernel_state["fused_epoch"]
     kernel_state["fused_epoch"] = bool(flag)
     return previous
 
@@ -93,7 +93,7 @@ def _rule_of(optimizer: torch.optim.Optimizer, network) -> int | None:
 def fast_path_reason(runs, task) -> str | None:
     """None where :class:`FusedEpoch` can train ``runs`` (a population's :class:`~leakyrnn.training.Run`
     list) on ``task``, else why the general path trains them."""
-    if not kernel_state.get("fused_epoch", True):
+    if not kernel_state["fused_epoch"]:
         return "the fused epoch is switched off"
     if not (kernels.enabled() and kernels.available()):
         return "the compiled kernels are off or unavailable"

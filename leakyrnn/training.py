@@ -142,10 +142,16 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
     def shape_key(self) -> tuple:
+        """What runs trained as one population shared before populations could mix activations and
+        thresholds (4.9): :meth:`population_key` with those two (how the runs of older results were grouped)."""
+        return (*self.population_key(), self.activation, self.grad_threshold)
+
+    def population_key(self) -> tuple:
         """What runs must share to train in one population: activations and thresholds (4.9) may differ
         (one batched forward per kind, :func:`leakyrnn.population.kind_of`; one compiled epoch for all)."""
         return (self.task, self.epochs, self.hidden, self.dt, self.segment_length, self.loss, self.dtype,
-                self.device, self.eval_every, self.plot_every, self.checkpoint_every, self.seconds, self.targets, self.update, self.threshold_scale)
+                self.device, self.eval_every, self.plot_every, self.checkpoint_every, self.seconds, self.targets,
+                self.update, self.threshold_scale)
 
     @classmethod
     def for_task(cls, task: str = "figure8", **settings) -> "TrainConfig":
@@ -656,11 +662,11 @@ def fit_population(configs: list[TrainConfig], task: SequenceTask, logdirs: list
     Each folder is locked (:class:`~leakyrnn.checkpoint.FolderLock`) while its run trains.
     Ctrl-C raises :class:`TrainingInterrupted`.
 
-    The configs must agree on :meth:`TrainConfig.shape_key` (size, dt, …); learning
+    The configs must agree on :meth:`TrainConfig.population_key` (size, dt, …); learning
     constants, optimizers and their settings, regularisation, dropout, seeds, activations
     and thresholds may differ.  Each run ends bitwise where :func:`fit` ends it.
     """
-    if len({config.shape_key() for config in configs}) != 1:
+    if len({config.population_key() for config in configs}) != 1:
         raise ValueError("runs trained as one population must share task, epochs, hidden, dt, segment_length, "
                          "loss, dtype, device and logging intervals")
     config = configs[0]

@@ -66,11 +66,17 @@ def assert_same_run(mine, theirs, ignored=TIMING):
         assert repr(checkpoints[0][key]) == repr(checkpoints[1][key]), key
 
 
-def _train_both_ways(configs, task, tmp_path):
+def _train_both_ways(configs, task, tmp_path, threads=1):
+    """The runs of ``configs`` as one population by the fused path (its networks split over ``threads``)
+    and by the general path: their folders."""
     fused = [tmp_path / f"fused{k}" for k in range(len(configs))]
     general = [tmp_path / f"general{k}" for k in range(len(configs))]
     before = dict(fused_epoch.counts)
-    fit_population(configs, task, fused, progress=False)
+    previous = kernels.set_num_threads(threads)
+    try:
+        fit_population(configs, task, fused, progress=False)
+    finally:
+        kernels.set_num_threads(previous)
     assert fused_epoch.counts["fused"] > before["fused"] and fused_epoch.counts["general"] == before["general"]
     with fused_epoch.disabled():
         fit_population(configs, task, general, progress=False)
@@ -98,7 +104,7 @@ def test_a_mixed_population_ends_where_its_runs_end_one_by_one(tmp_path):
         {"activation": "relu", "lr": 0.05, "grad_threshold": 0.1, "l1": 0.01},
     ))]
     task = figure8_task()
-    fused, general = _train_both_ways(configs, task, tmp_path)  # the general path runs one call per kind
+    fused, general = _train_both_ways(configs, task, tmp_path, threads=2)  # the general path: a call per kind
     for k, config in enumerate(configs):
         fit(config, task, tmp_path / f"alone{k}", progress=False)
         assert_same_run(fused[k], tmp_path / f"alone{k}", TIMING + ("population_size",))

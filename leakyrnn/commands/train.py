@@ -254,10 +254,11 @@ def grid_name(varied: dict[str, list]) -> str:
 
 
 def populations(runs: list, size: int) -> list[list]:
-    """Group a grid's runs that can train as one batch (same shape), at most ``size`` to a group."""
+    """Group a grid's runs that can train as one population (:meth:`TrainConfig.population_key`), at most
+    ``size`` to a group."""
     groups: dict[tuple, list] = {}
     for settings, config in runs:
-        groups.setdefault(config.shape_key(), []).append((settings, config))
+        groups.setdefault(config.population_key(), []).append((settings, config))
     return [group[i:i + size] for group in groups.values() for i in range(0, len(group), size)]
 
 

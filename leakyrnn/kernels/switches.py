@@ -36,7 +36,8 @@ def _disabled_by_environment() -> bool:
 # Read once: every call of the network asks several times, and a lookup in os.environ
 # costs microseconds (a tenth of a small network's call in all).
 state = {"compiled": None, "import_failed": False, "enabled": not _disabled_by_environment(), "save_sigmoid": True,
-         "threads": _threads_from_environment(), "numba_threads": True}
+         "threads": _threads_from_environment(), "numba_threads": True,
+         "fused_epoch": True}  # populations may train by leakyrnn.fused_epoch
 
 
 def enabled() -> bool:
