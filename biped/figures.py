@@ -75,8 +75,9 @@ def plot_angles(time, actual, labels, path, reference=None, cpg=None) -> None:
     plt.close(figure)
 
 
-def animate(hip, angles, record_hz: float, labels, path, fps: float = 20.0) -> None:
-    """A GIF (matplotlib's PillowWriter) of the walkers, one row each, in real time at ``fps``."""
+def animate(hip, angles, record_hz: float, labels, path, fps: float = 20.0, progress=None) -> None:
+    """A GIF (matplotlib's PillowWriter) of the walkers, one row each, in real time at ``fps``, its time
+    in the corner; ``progress(frame, frames)`` is called as each frame is written."""
     if not animation.writers.is_available("pillow"):
         raise RuntimeError("--gif needs the pillow package (pip install pillow)")
     hip, angles = np.asarray(hip), np.asarray(angles)
@@ -90,18 +91,20 @@ def animate(hip, angles, record_hz: float, labels, path, fps: float = 20.0) -> N
         ax.set_ylim(-0.1, 1.3)
         ax.set_title(label, fontsize=9)
         lines.append({leg: ax.plot([], [], color=colour, linewidth=2)[0] for leg, colour in LEG_COLOURS.items()})
+    clock = axes[0, 0].text(0.01, 0.95, "", transform=axes[0, 0].transAxes, va="top", fontsize=9)
     figure.tight_layout()
 
     def draw(row):
+        clock.set_text(f"t = {row / record_hz:.2f} s")
         for b, ax in enumerate(axes[:, 0]):
             for leg, line in lines[b].items():
                 points = leg_points(hip[row, b], angles[row, b], leg)
                 line.set_data(points[:, 0], points[:, 1])
             ax.set_xlim(hip[row, b, 0] - 1.5, hip[row, b, 0] + 1.5)
-        return [line for walker in lines for line in walker.values()]
+        return [clock, *(line for walker in lines for line in walker.values())]
 
     movie = animation.FuncAnimation(figure, draw, frames=range(0, hip.shape[0], stride))
-    movie.save(path, writer=animation.PillowWriter(fps=fps))
+    movie.save(path, writer=animation.PillowWriter(fps=fps), progress_callback=progress)
     plt.close(figure)
 
 

@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from leakyrnn.checkpoint import CheckpointError, atomic_writer, load_checkpoint, save_atomically, write_json
 from leakyrnn.cli import OneLineParser, choice, fresh_directory, listing, number, refuse_repeats
@@ -132,8 +133,9 @@ class WalkObjective:
 
 
 def run(objective: WalkObjective, generations: int, sigma: float, seed: int, population, out: Path,
-        settings: dict, payload: dict, log=print) -> dict:
-    """CMA-ES on ``objective`` for ``generations``; writes --out's files (module docs) and returns the summary."""
+        settings: dict, payload: dict, log=tqdm.write, progress: bool = False) -> dict:
+    """CMA-ES on ``objective`` for ``generations``; writes --out's files (module docs) and returns the summary.
+    ``progress``: a bar over the generations (``log`` prints above it)."""
     import cma
     from torch.utils.tensorboard import SummaryWriter
 
@@ -172,7 +174,8 @@ def run(objective: WalkObjective, generations: int, sigma: float, seed: int, pop
         writer.add_custom_scalars({"CMA-ES": {"objective J": ["Multiline", [r"^objective/"]]}})
         weights = objective.network(best_x).state_dict()
         record(0, best.objective, best.objective)
-        for generation in range(1, generations + 1):
+        for generation in tqdm(range(1, generations + 1), desc="generations", unit="generation",
+                               disable=not progress):
             candidates = strategy.ask()
             scores = objective.scores(candidates)
             strategy.tell(candidates, [score.objective for score in scores])
@@ -253,6 +256,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default runs/finetune/<checkpoint name>_seed<seed>; never overwritten)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     outside = [u for u in args.u0 if u not in TRAIN_U0]
     if outside:
@@ -287,7 +291,7 @@ def main(argv=None) -> int:
                 "dimension": objective.dimension}
     try:
         summary = run(objective, args.generations, args.sigma, args.seed, args.population, out, settings,
-                      {"config": config})
+                      {"config": config}, progress=not args.no_progress)
     except KeyboardInterrupt:
         print(f"python -m biped.finetune: interrupted; {out}/checkpoint.pt holds the best network so far",
               file=sys.stderr)

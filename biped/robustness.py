@@ -8,7 +8,7 @@ Every scenario walks all u0 in one batch, once per controller, from the standing
 (``body.push``, a whole-body horizontal velocity change at t = 3 s), slopes (``BodyParams.slope``),
 payloads on the hip (a larger M) and ground stiffnesses (kg). Prints a markdown table (survived or
 fell, distance) and how many cases each controller fell in, and writes robustness.json and
-robustness.png into --out. Several --checkpoint files are benched side by side, each network a
+robustness.png into --out (default runs/robustness). Several --checkpoint files are benched side by side, each network a
 controller of its own, labelled by its file name (``leakyrnn.cli.path_labels``).
 """
 from __future__ import annotations
@@ -24,6 +24,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from tqdm import tqdm  # noqa: E402
 
 from leakyrnn.checkpoint import CheckpointError, atomic_writer  # noqa: E402
 from leakyrnn.cli import OneLineParser, choice, listing, number, path_labels, refuse_repeats  # noqa: E402
@@ -42,11 +43,12 @@ SCENARIOS = ([("nominal", [], {})]
              + [(f"ground kg {kg:g} N/m", [], {"kg": kg}) for kg in (3000.0, 30000.0)])
 
 
-def run_scenarios(networks: dict, u0, pd_laws, seconds: float, scenarios=SCENARIOS) -> list:
+def run_scenarios(networks: dict, u0, pd_laws, seconds: float, scenarios=SCENARIOS, progress: bool = False) -> list:
     """[{scenario, controller, u0, fell, distance, speed}] for every scenario, controller and u0; the
-    controllers are the CPG and every network of ``networks`` {label: LeakyRNN} under every PD law."""
+    controllers are the CPG and every network of ``networks`` {label: LeakyRNN} under every PD law.
+    ``progress``: a bar over the scenarios."""
     rows = []
-    for label, pushes, changes in scenarios:
+    for label, pushes, changes in tqdm(scenarios, desc="scenarios", unit="scenario", disable=not progress):
         body = dataclasses.replace(BodyParams(), **changes)
         walks = {"CPG": simulate_walkers(u0, seconds, body=body, pushes=pushes)}
         for name, network in networks.items():
@@ -58,7 +60,6 @@ def run_scenarios(networks: dict, u0, pd_laws, seconds: float, scenarios=SCENARI
                 rows.append({"scenario": label, "controller": controller, "u0": u,
                              "fell": bool(walk.fell[b]) or failure is not None,
                              "distance": walk.distance[b].item(), "speed": walk.speed[b].item()})
-        print(f"  {label}: done", file=sys.stderr, flush=True)
     return rows
 
 
@@ -104,7 +105,7 @@ def plot(rows: list, path: Path) -> None:
         ax.set_ylabel("distance (m)")
         ax.set_title(f"u0 = {u:g} (hatched: fell)")
         ax.grid(axis="y", alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=8)
+    axes[0, 0].legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8)  # beside the bars, not on them
     axes[-1, 0].set_xticks(range(len(scenarios)))
     axes[-1, 0].set_xticklabels(scenarios, rotation=35, ha="right")
     figure.tight_layout()
@@ -123,7 +124,9 @@ def main(argv=None) -> int:
     parser.add_argument("--pd-law", type=listing(choice(closed_loop.PD_LAWS)), default=["segment"], metavar="LIST")
     parser.add_argument("--seconds", type=number(float, low=PUSH_TIME), default=8.0,
                         help=f"how long each walk lasts (> {PUSH_TIME:g} s, the kicks' time; default 8)")
-    parser.add_argument("--out", type=Path, default=Path("."))
+    parser.add_argument("--out", type=Path, default=Path("runs") / "robustness",
+                        help="folder for robustness.json and robustness.png (default runs/robustness)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     refuse_repeats(parser, "--checkpoint", args.checkpoint)
     labels = ["network"] if len(args.checkpoint) == 1 else path_labels(args.checkpoint)
@@ -134,7 +137,7 @@ def main(argv=None) -> int:
         print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
         return 2
     try:
-        rows = run_scenarios(networks, args.u0, args.pd_law, args.seconds)
+        rows = run_scenarios(networks, args.u0, args.pd_law, args.seconds, progress=not args.no_progress)
     except ValueError as error:  # a network whose angles are not finite
         print(f"python -m biped.robustness: error: {error}", file=sys.stderr)
         return 2

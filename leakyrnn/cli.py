@@ -7,6 +7,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import math
+import sys
+from importlib import metadata
 from pathlib import Path
 
 
@@ -48,6 +50,27 @@ def listing(parse):
             raise argparse.ArgumentTypeError(f"malformed list {text!r}: empty item")
         return [parse(item.strip()) for item in items]
     return parse_list
+
+
+def program_name(script: str, command: str) -> str:
+    """The name this tool was started by: its console script ``command`` (leakyrnn-train), else the
+    checkout's ``script`` (train.py), which is also its name inside another program (a test)."""
+    return command if Path(sys.argv[0]).name == command else script
+
+
+def add_version(parser: argparse.ArgumentParser) -> None:
+    """``--version``: the installed package's version (a checkout not installed says so)."""
+    try:
+        version = metadata.version("leakyrnn")
+    except metadata.PackageNotFoundError:
+        version = "(not installed)"
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version}",
+                        help="print the version and exit")
+
+
+def invocation(program: str) -> list[str]:
+    """The words that start ``program`` again: the console script itself, or ``python`` and the script."""
+    return [program] if program.startswith("leakyrnn-") else ["python", program]
 
 
 class OneLineParser(argparse.ArgumentParser):

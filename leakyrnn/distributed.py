@@ -82,6 +82,14 @@ class Sweep:
         """The items this rank works on."""
         return items[self.rank::self.world_size]
 
+    def leaders(self, value):
+        """Rank 0's ``value`` on every rank (a choice such as a fresh folder's name, made once)."""
+        if self.world_size == 1:
+            return value
+        chosen = [value]
+        dist.broadcast_object_list(chosen, src=0)
+        return chosen[0]
+
     def gather(self, mine: list) -> list:
         """Every rank's ``mine``, back in the order of the list that :meth:`share` split."""
         if self.world_size == 1:

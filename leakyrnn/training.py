@@ -389,13 +389,14 @@ class Run:
     def _load(self, config: TrainConfig) -> None:
         path = self.logdir / "checkpoint.pt"
         state = load_checkpoint(path, kind=config.task, keys=CHECKPOINT_KEYS)
-        try:
-            same = TrainConfig.from_dict(state["config"]) == config
+        try:  # the epochs may differ: a run carried on further
+            saved = asdict(TrainConfig.from_dict(state["config"]))
+            differ = [name for name, value in asdict(config).items() if name != "epochs" and saved[name] != value]
         except (TypeError, ValueError):
-            same = False
-        if not same:
-            raise CheckpointError(f"checkpoint {path} was written with another configuration; "
-                                  f"resume with the same flags")
+            differ = ["its configuration, which this version does not read"]
+        if differ:
+            raise CheckpointError(f"checkpoint {path} was written with another configuration "
+                                  f"({', '.join(differ)}); resume with the same settings")
         try:
             if is_legacy(state["model"]):  # written before the input neurons' entries left W and τ
                 network = self.network

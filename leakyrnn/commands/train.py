@@ -34,9 +34,12 @@ import torch
 from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import FolderInUse, FolderLock
-from leakyrnn.cli import OneLineParser, choice, format_value, fresh_directory, listing, number, shortened
+from leakyrnn.cli import (OneLineParser, add_version, choice, format_value, fresh_directory, invocation, listing,
+                          number, program_name, shortened)
+from leakyrnn.commands.saved import adopt, existing_names, saved_settings, write_grid_file
 from leakyrnn.distributed import Sweep, environment_int
 from leakyrnn.grid import expand_grid, label_of, run_result, write_report
+from leakyrnn.outputs_picture import write_outputs_picture
 from leakyrnn.studies import run_study, split_study
 from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
@@ -47,6 +50,7 @@ from biped.data import TARGETS
 from biped.task import biped_shape, biped_task
 
 TASKS = tuple(TASK_DEFAULTS)
+PROGRAM = program_name("train.py", "leakyrnn-train")
 BYTES = 8  # a float64
 
 
@@ -135,8 +139,9 @@ def default_text(name: str) -> str:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = OneLineParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=TASKS, default="figure8")
+    parser = OneLineParser(prog=PROGRAM, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(parser)
+    parser.add_argument("--task", choices=TASKS, default=None)
 
     def setting(name: str, parse, help_text: str = "", **options):
         """A flag for TrainConfig's ``name``; unset (None) means the task's default."""
@@ -231,16 +236,34 @@ def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]
     varied = {name: values for name, values in given.items() if len(values) > 1}
     shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
               if getattr(args, f.name, None) is not None and f.name not in GRID_FLAGS and f.name != "task"}
-    return TrainConfig.for_task(args.task, **shared, **single), varied
+    return TrainConfig.for_task(args.task or TASKS[0], **shared, **single), varied
+
+
+def resolved_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]:
+    """:func:`base_config`, or with --resume what the folder holds (its checkpoint.pt or grid.json), the
+    flags given beside it checked against it."""
+    saved = saved_settings(args.logdir) if args.resume else None
+    if saved is None:
+        return base_config(args)
+    given = {name: getattr(args, name) for name in ("task", *(f.name for f in fields(TrainConfig)))
+             if getattr(args, name, None) is not None}
+    return adopt(args.logdir, given, *saved), saved[1]
+
+
+# The settings only one optimizer uses: another's run is not named by them.
+OPTIMIZER_SETTINGS = {"momentum": ("momentum",), "dbd": ("dbd_lambda", "dbd_phi", "dbd_theta", "error_cap")}
 
 
 def run_name(config: TrainConfig) -> str:
-    """A directory name from the settings that differ from the defaults (hashed past 120 bytes)."""
+    """A directory name from the settings that differ from the defaults and act on the run (its
+    optimizer's own settings only; hashed past 120 bytes)."""
     defaults = TrainConfig.for_task(config.task)
     parts = [f"{config.optimizer}_lr{format_value(config.lr)}", config.activation, f"h{config.hidden}"]
+    unused = {name for optimizer, names in OPTIMIZER_SETTINGS.items() if optimizer != config.optimizer
+              for name in names}
     for field in fields(TrainConfig):
         if field.name in ("task", "epochs", "lr", "optimizer", "activation", "hidden", "seed", "device",
-                          "eval_every", "plot_every", "checkpoint_every"):
+                          "eval_every", "plot_every", "checkpoint_every") or field.name in unused:
             continue
         value = getattr(config, field.name)
         if value != getattr(defaults, field.name):
@@ -306,7 +329,7 @@ def report(summary: dict, logdir: Path) -> None:
         summary.get("verdict"), "done")
     if summary.get("verdict") == "too short to judge":
         window = summary["config"]["divergence_window"]
-        print(f"train.py: {logdir.name} ends above its untrained error after {summary['epochs_run']} epochs; "
+        print(f"{PROGRAM}: {logdir.name} ends above its untrained error after {summary['epochs_run']} epochs; "
               f"the divergence rule needs {window // 2} (half of --divergence-window {window}) to judge it",
               file=sys.stderr)
     print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
@@ -333,7 +356,7 @@ def resume_command(argv: list[str], folder: Path) -> str:
             skip = True
         elif token != "--resume" and not token.startswith("--logdir="):
             kept.append(token)
-    return shlex.join(["python", "train.py", *kept, "--logdir", str(folder), "--resume"])
+    return shlex.join([*invocation(PROGRAM), *kept, "--logdir", str(folder), "--resume"])
 
 
 SIGNALS = {"received": None}  # the signal that interrupted main, if any: its exit status is 128 + it
@@ -386,13 +409,13 @@ def _main(argv=None) -> int:
         try:
             return run_study(study, argv, main)
         except ValueError as error:
-            print(f"train.py: error: {error}", file=sys.stderr)
+            print(f"{PROGRAM}: error: {error}", file=sys.stderr)
             return 2
     args = parse_args(argv)
     kernels.set_num_threads(args.threads)
     folder = None  # the run's or grid's directory, once chosen
     try:
-        config, varied = base_config(args)
+        config, varied = resolved_config(args)
         runs = expand_grid(config, varied)
         check_size(config, min(len(runs), args.population))
         task = build_task(config)
@@ -405,28 +428,35 @@ def _main(argv=None) -> int:
             summary = fit(config, task, folder, progress=not args.no_progress,
                           resume=args.resume and continues(folder, in_grid=False))
             report(summary, folder)
-            print(f"results in {folder}/ (summary.json, checkpoint.pt); "
-                  f"curves: tensorboard --logdir {folder.parent}")
+            write_outputs_picture(config, task, folder)
+            print(f"results in {folder}/ (summary.json, checkpoint.pt, outputs.png); "
+                  f"curves: tensorboard --logdir {folder}")
             return 0
         names = [run_name(run_config) for _, run_config in runs]
+        if args.resume and args.logdir.is_dir():  # its runs keep the folders they began in
+            for k, name in existing_names(args.logdir, [run_config for _, run_config in runs]).items():
+                names[k] = name
         if len(set(names)) < len(names):
             twice = sorted({name for name in names if names.count(name) > 1})
-            raise ValueError(f"two runs of the grid would share the folder {twice[0]}")
+            raise ValueError(f"two runs of the grid would share the folder {twice[0]}: they differ only in "
+                             f"settings their optimizer does not use")
         if args.resume:
             check_grid_folder(args.logdir, names)
         sweep = Sweep(config.device)  # under torchrun, each rank trains its share of the grid
-        if sweep.world_size > 1 and args.logdir is None:
-            raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
-        folder = args.logdir if args.resume or sweep.world_size > 1 else fresh_directory(
-            args.logdir or Path("runs") / config.task / grid_name(varied))
+        folder = args.logdir if args.resume else sweep.leaders(fresh_directory(  # rank 0 names it for all
+            args.logdir or Path("runs") / config.task / grid_name(varied)))
+        if sweep.is_leader:
+            write_grid_file(folder, config, varied)
+        folders = {id(run_config): folder / name for (_, run_config), name in zip(runs, names)}
         mine = []
         for population in populations(sweep.share(runs), args.population):
             configs = [run_config for _, run_config in population]
-            logdirs = [folder / run_name(run_config) for run_config in configs]
+            logdirs = [folders[id(run_config)] for run_config in configs]
             resume = [args.resume and continues(logdir, in_grid=True) for logdir in logdirs]
             summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
-            for (settings, _), summary, logdir in zip(population, summaries, logdirs):
+            for (settings, run_config), summary, logdir in zip(population, summaries, logdirs):
                 report(summary, logdir)
+                write_outputs_picture(run_config, task, logdir)
                 write_grid_session(logdir, varied, settings, summary)
                 mine.append(run_result(label_of(settings), logdir))
         results = sweep.gather(mine)
@@ -439,24 +469,24 @@ def _main(argv=None) -> int:
                   f"curves: tensorboard --logdir {folder}")
         return 0
     except TrainingInterrupted as stop:
-        print(f"train.py: interrupted at epoch {stop.epoch}; resume with: {resume_command(argv, folder)} "
+        print(f"{PROGRAM}: interrupted at epoch {stop.epoch}; resume with: {resume_command(argv, folder)} "
               f"(continues from epoch {stop.checkpoint_epoch})", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
         if folder is not None and folder.is_dir() and any(folder.iterdir()):
-            print(f"train.py: interrupted; resume with: {resume_command(argv, folder)}", file=sys.stderr)
+            print(f"{PROGRAM}: interrupted; resume with: {resume_command(argv, folder)}", file=sys.stderr)
         else:
-            print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
+            print(f"{PROGRAM}: interrupted before training began; nothing to resume", file=sys.stderr)
         return 130
     except (ValueError, TypeError, FolderInUse) as error:  # CheckpointError is a ValueError
-        print(f"train.py: error: {error}", file=sys.stderr)
+        print(f"{PROGRAM}: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
-        print(f"train.py: error: cannot write {error.filename or folder}: {error.strerror or error}",
+        print(f"{PROGRAM}: error: cannot write {error.filename or folder}: {error.strerror or error}",
               file=sys.stderr)
         return 2
     except MemoryError:
-        print("train.py: error: out of memory; use a smaller --hidden, --population or a larger --dt",
+        print(f"{PROGRAM}: error: out of memory; use a smaller --hidden, --population or a larger --dt",
               file=sys.stderr)
         return 2
 

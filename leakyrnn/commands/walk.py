@@ -48,8 +48,8 @@ from biped.body import BodyParams
 from biped.integrators import INTEGRATORS
 from biped.simulate import out_of_bounds, simulate_walkers
 from leakyrnn.checkpoint import CheckpointError, FolderInUse, FolderLock, atomic_path, atomic_writer, write_json
-from leakyrnn.cli import (OneLineParser, choice, format_value, fresh_directory, listing, number, path_labels,
-                          refuse_repeats, shortened)
+from leakyrnn.cli import (OneLineParser, add_version, choice, format_value, fresh_directory, listing, number,
+                          path_labels, program_name, refuse_repeats, shortened)
 
 CONTROLLERS = ("rnn", "cpg")
 BUNDLED_NETWORK = Path(biped.__file__).resolve().parent / "networks" / "walker.pt"
@@ -58,6 +58,7 @@ METRICS = ("speed", "distance", "fell", "min_hip_height", "max_constraint_drift"
 MAX_SECONDS = 3600.0  # an hour of walking: 3.6e7 body steps a walker
 MAX_DRAWN = 8  # walkers drawn in the pictures
 MAX_SLOPE_DEG = 45.0
+PROGRAM = program_name("walk.py", "leakyrnn-walk")
 
 
 def push_event(text: str):
@@ -68,8 +69,9 @@ def push_event(text: str):
     return number(float, low_inclusive=True)(time), number(float, low=-math.inf)(dv)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = OneLineParser(prog="walk.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog=PROGRAM, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(parser)
     parser.add_argument("--controller", type=choice(CONTROLLERS), default="rnn",
                         help="rnn: a trained network through PD control (default); cpg: Taga's rhythm generator")
     parser.add_argument("--checkpoint", type=Path, nargs="+", default=[BUNDLED_NETWORK], metavar="PATH",
@@ -84,7 +86,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="segment: each segment its own PD torque (docs/pd_laws.md, default); contact: the same "
                              "with the swing shank driven through the knee, ankle torque only in stance "
                              "(docs/pd_laws.md); literal: (4.10) as printed, unstable")
-    parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4")
+    parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4",
+                        help=f"the body's integration scheme at 10 kHz: {' or '.join(INTEGRATORS)} (default rk4)")
     parser.add_argument("--push", type=listing(push_event), default=[], metavar="T:DV[,T:DV...]",
                         help="whole-body horizontal velocity changes of DV m/s at times T s (0 <= T < --seconds)")
     parser.add_argument("--slope", type=number(float, low=-MAX_SLOPE_DEG, high=MAX_SLOPE_DEG), default=0.0,
@@ -95,9 +98,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--ground-stiffness", type=number(float), default=BodyParams.kg, metavar="N/M",
                         help=f"ground spring kg in N/m (> 0; default {BodyParams.kg:g})")
     parser.add_argument("--out", type=Path, default=None,
-                        help="output folder (default runs/walk/<controller>_u0<values>; never overwritten)")
+                        help="output folder (default runs/walk/ and a name of the controller, u0 and every condition not "
+                             "at its default, such as rnn_u0-4.5,5.5_slope2; never overwritten)")
     parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
     refuse_repeats(parser, "--checkpoint", args.checkpoint)
     for time, _ in args.push:
@@ -107,14 +116,33 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
+def walk_name(args) -> str:
+    """A folder name: the controller (and the checkpoints' names where not the bundled network), u0, and
+    every condition that differs from its default (the PD law for a network only); hashed past 120 bytes."""
+    defaults = build_parser()
+    controller = args.controller
+    if controller == "rnn" and args.checkpoint != [BUNDLED_NETWORK]:
+        controller += "-" + ",".join(path.parent.name if path.stem == "checkpoint" else path.stem  # a run's folder
+                                     for path in args.checkpoint)
+    parts = [controller, "u0-" + ",".join(map(format_value, args.u0))]
+    for name in ("seconds", "pd_law", "integrator", "slope", "payload", "ground_stiffness"):
+        value = getattr(args, name)
+        if value != defaults.get_default(name) and not (name == "pd_law" and args.controller == "cpg"):
+            parts.append(f"{name.replace('_', '-')}{'-' if isinstance(value, str) else ''}{format_value(value)}")
+    if args.push:
+        parts.append("push" + ",".join(f"{format_value(time)}s{format_value(dv)}" for time, dv in args.push))
+    return shortened("_".join(parts))
+
+
 def body_params(args) -> BodyParams:
     """The body of Appendix A with the run's slope, payload and ground stiffness."""
     return BodyParams(M=BodyParams.M + args.payload, kg=args.ground_stiffness, slope=math.radians(args.slope))
 
 
-def progress_bar(description: str, enabled: bool):
-    """(progress callback for the simulate functions, the tqdm bar to close)."""
-    bar = tqdm(desc=description, unit="step", unit_scale=True, disable=not enabled)
+def progress_bar(description: str, enabled: bool, unit: str = "step"):
+    """(progress callback ``update(done, total)`` for the simulate functions and the animation, the tqdm
+    bar to close)."""
+    bar = tqdm(desc=description, unit=unit, unit_scale=True, disable=not enabled)
 
     def update(done, total):
         bar.total = total
@@ -195,7 +223,9 @@ def draw(args, walks: dict, cpg, out: Path) -> list[str]:
     pictures = ["postures.png", "angles.png"]
     if args.gif:
         with atomic_path(out / "walk.gif", keep_suffix=True) as path:
-            figures.animate(hip, angles, RECORD_HZ, labels, path)
+            update, bar = progress_bar("walk.gif", not args.no_progress, unit="frame")
+            figures.animate(hip, angles, RECORD_HZ, labels, path, progress=lambda frame, total: update(frame + 1, total))
+            bar.close()
         pictures.append("walk.gif")
     if len(walks) > 1:
         with atomic_path(out / "speeds.png", keep_suffix=True) as path:
@@ -222,25 +252,24 @@ def main(argv=None) -> int:
             raise RuntimeError("--gif needs the pillow package (pip install pillow)")
         paths = args.checkpoint if args.controller == "rnn" else []
         networks = {label: closed_loop.load_network(path) for label, path in zip(path_labels(paths), paths)}
-        name = shortened(f"{args.controller}_u0{','.join(map(format_value, args.u0))}")
-        out = fresh_directory(args.out or Path("runs") / "walk" / name)
+        out = fresh_directory(args.out or Path("runs") / "walk" / walk_name(args))
         out.mkdir(parents=True, exist_ok=True)
         lock = claim(out)
     except (CheckpointError, RuntimeError, FolderInUse) as error:
-        print(f"walk.py: error: {error}", file=sys.stderr)
+        print(f"{PROGRAM}: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
-        print(f"walk.py: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
+        print(f"{PROGRAM}: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
         return 2
     try:
         walks, cpg = simulate(args, networks)
     except KeyboardInterrupt:
         give_up(out, lock)
-        print(f"walk.py: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
+        print(f"{PROGRAM}: interrupted while walking; {out} holds nothing yet", file=sys.stderr)
         return 130
     except ValueError as error:  # a network whose angles are not finite
         give_up(out, lock)
-        print(f"walk.py: error: {error}", file=sys.stderr)
+        print(f"{PROGRAM}: error: {error}", file=sys.stderr)
         return 2
     try:
         write_json(summarise(args, walks, cpg), out / "summary.json")
@@ -250,10 +279,10 @@ def main(argv=None) -> int:
             with atomic_writer(out / "speeds.md") as file:
                 file.write((table + "\n").encode())
     except KeyboardInterrupt:
-        print(f"walk.py: interrupted while writing; {out} holds only the files that were complete", file=sys.stderr)
+        print(f"{PROGRAM}: interrupted while writing; {out} holds only the files that were complete", file=sys.stderr)
         return 130
     except OSError as error:
-        print(f"walk.py: error: cannot write {out}: {error.strerror}; it holds only the files that were complete",
+        print(f"{PROGRAM}: error: cannot write {out}: {error.strerror}; it holds only the files that were complete",
               file=sys.stderr)
         return 2
     if len(walks) > 1:
