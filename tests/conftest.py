@@ -1,7 +1,16 @@
-"""Fixtures shared by several test modules."""
+"""Fixtures shared by several test modules, and where the tests keep their caches."""
+
+import getpass
+import os
+import tempfile
+from pathlib import Path
 
 import pytest
 import torch
+
+# The walking data the tests record is cached in the system's temporary folder (one per user, kept
+# between sessions: recording it takes minutes), never in the user's ~/.cache; CI sets its own.
+os.environ.setdefault("LEAKYRNN_CACHE", str(Path(tempfile.gettempdir()) / f"leakyrnn-tests-{getpass.getuser()}"))
 
 
 @pytest.fixture(scope="module")

@@ -57,3 +57,4 @@ def test_the_wheel_installs_the_library_the_walker_and_both_commands(tmp_path):
         bad = subprocess.run([env_dir / "bin" / command, *flags], capture_output=True, text=True, cwd=work,
                              env=environment)
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1, bad.stderr
+        assert bad.stderr.startswith(f"{command}: error:"), bad.stderr  # the command's own name

@@ -124,6 +124,9 @@ HELP = {
     "loss": "mse (2.16) or xent (3.13)", "l1": "Λ of L1 (3.16)", "l2": "Λ of L2 (3.18)",
     "dropout": "none, random:P (isolate round(P·hidden) neurons each epoch) or groups (3.8)",
     "clip_norm": "Pascanu's parameter-gradient norm clipping; 'none' = off",
+    "activation": f"the hidden and output neurons' σ: {', '.join(ACTIVATION_NAMES)} (3.3), (4.5)-(4.7)",
+    "hidden": "hidden neurons (the network has inputs + hidden + outputs neurons)",
+    "seed": "the seed of the initial W (and of random dropout); several seeds repeat a configuration",
     "tau_min": "floor of the time constants (3.9)",
     "grad_threshold": "error-gradient normalisation (4.9) inside the backward; 'none' = off",
     "grad_scale": "each step takes this times ∂E/∂W and ∂E/∂τ (chapter 4's candidate reading: dt, "
@@ -141,14 +144,17 @@ def default_text(name: str) -> str:
 def parse_args(argv=None) -> argparse.Namespace:
     parser = OneLineParser(prog=PROGRAM, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version(parser)
-    parser.add_argument("--task", choices=TASKS, default=None)
+    parser.add_argument("--task", choices=TASKS, default=None,
+                        help="figure8: the chapter-3 figure 8s, 8 training and 8 test patterns (docs/figure8.md); "
+                             "figure8_single: trained on θ = 0 alone, tested on θ = π/8 (Figure 3.6); biped: the "
+                             "chapter-4 walking angles (docs/biped.md#training-data) (default figure8)")
 
     def setting(name: str, parse, help_text: str = "", **options):
         """A flag for TrainConfig's ``name``; unset (None) means the task's default."""
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=parse, default=None,
                             help=f"{help_text} ({default_text(name)})".lstrip(), **options)
 
-    setting("epochs", positive_int)
+    setting("epochs", positive_int, "epochs to train; with --resume, more than the run's own carries it on")
     for name, parse in GRID_FLAGS.items():
         setting(name, listing(parse), HELP.get(name, ""), metavar="LIST")
     setting("dt", positive_float, "Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
@@ -161,7 +167,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             "epoch; docs/model.md#per-pattern-updates)")
     setting("threshold_scale", positive_float, "(4.9) acts on ‖z(k)‖ / this: the threshold applied to z(k) is "
             "--grad-threshold times this (chapter 4's candidate reading: dt, the adjoint without e's dt)")
-    setting("tau_init", positive_float)
+    setting("tau_init", positive_float, "every neuron's initial time constant τ")
     setting("init_range", positive_float, "initial W uniform in ±this")
     setting("segment_length", positive_int, "keep the trajectory only every this many steps and recompute it "
             "in the backward: the same gradients in less memory (None: keep every step)")
@@ -169,16 +175,22 @@ def parse_args(argv=None) -> argparse.Namespace:
             "diverged")
     setting("divergence_window", number(int, 0, True), "a run whose training error stays above the untrained "
             "network's for this many epochs has diverged (half of it at the run's end); 0: never")
-    setting("dtype", choice(("float64", "float32")))
-    setting("device", str)
-    setting("eval_every", positive_int)
+    setting("dtype", choice(("float64", "float32")), "the parameters' and the task's type: float64 or float32 "
+            "(docs/performance.md)")
+    setting("device", str, "where the run trains: cpu, or a CUDA device such as cuda:0")
+    setting("eval_every", positive_int, "score both sets (the curves, the best errors, divergence) every "
+            "this many epochs")
     setting("plot_every", number(int, 0, True), "figures of outputs against targets every this many epochs; 0: none")
-    setting("checkpoint_every", positive_int)
+    setting("checkpoint_every", positive_int, "write checkpoint.pt every this many epochs (and at the end), "
+            "where --resume continues from")
     parser.add_argument("--logdir", type=Path, default=None,
-                        help="default: runs/<task>/<name built from the flags>")
-    parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
+                        help="the run's or grid's folder (default: runs/<task>/<a name built from the flags "
+                             "that act on the run>; never overwritten)")
+    parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir, every setting taken from it (its checkpoint.pt or "
+                             "grid.json); a flag given beside it must agree, --epochs may extend it")
     parser.add_argument("--population", type=positive_int, default=32,
-                        help="a grid trains up to this many runs of the same shape as one batch (1: one by one)")
+                        help="a grid trains up to this many runs of the same shape as one batch (1: one by one; "
+                             "default 32); the results do not depend on it")
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="threads a population's kernels split its networks over; the results do not "
                              "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
@@ -321,7 +333,16 @@ def check_grid_folder(folder: Path, names: list[str]) -> None:
                          f"{', …' if len(others) > 2 else ''}); resume it with the LIST flags that made it")
 
 
-def report(summary: dict, logdir: Path) -> None:
+def kernel_compilations() -> int:
+    """How many numba kernels this process has compiled so far, rather than loaded from numba's disk cache."""
+    from leakyrnn.kernels import compiler
+
+    loops = [*(compiler.state["compiled"] or {}).values(), *(compiler._parallel.get("loops") or {}).values()]
+    return sum(sum(loop.stats.cache_misses.values()) for loop in loops)
+
+
+def report(summary: dict, logdir: Path, compiled: bool = False) -> None:
+    """The run's line; ``compiled``: its wall time includes compiling the numba kernels, which says so."""
     def shown(value):
         return "—" if value is None else f"{value:.4f}"
 
@@ -333,7 +354,8 @@ def report(summary: dict, logdir: Path) -> None:
               f"the divergence rule needs {window // 2} (half of --divergence-window {window}) to judge it",
               file=sys.stderr)
     print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
-          f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch; training error "
+          f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch"
+          f"{' (a first compile of the numba kernels included)' if compiled else ''}; training error "
           f"{shown(summary['final_train_error'])} (best {shown(summary['best_train_error'])}), test error "
           f"{shown(summary['final_test_error'])} (best {shown(summary['best_test_error'])})")
 
@@ -425,9 +447,10 @@ def _main(argv=None) -> int:
                                  "process: run it without torchrun")
             folder = args.logdir if args.resume else fresh_directory(
                 args.logdir or Path("runs") / config.task / run_name(config))
+            compilations = kernel_compilations()
             summary = fit(config, task, folder, progress=not args.no_progress,
                           resume=args.resume and continues(folder, in_grid=False))
-            report(summary, folder)
+            report(summary, folder, kernel_compilations() > compilations)
             write_outputs_picture(config, task, folder)
             print(f"results in {folder}/ (summary.json, checkpoint.pt, outputs.png); "
                   f"curves: tensorboard --logdir {folder}")
@@ -453,9 +476,11 @@ def _main(argv=None) -> int:
             configs = [run_config for _, run_config in population]
             logdirs = [folders[id(run_config)] for run_config in configs]
             resume = [args.resume and continues(logdir, in_grid=True) for logdir in logdirs]
+            compilations = kernel_compilations()
             summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
+            compiled = kernel_compilations() > compilations
             for (settings, run_config), summary, logdir in zip(population, summaries, logdirs):
-                report(summary, logdir)
+                report(summary, logdir, compiled)
                 write_outputs_picture(run_config, task, logdir)
                 write_grid_session(logdir, varied, settings, summary)
                 mine.append(run_result(label_of(settings), logdir))
