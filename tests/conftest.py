@@ -12,6 +12,16 @@ import torch
 # between sessions: recording it takes minutes), never in the user's ~/.cache; CI sets its own.
 os.environ.setdefault("LEAKYRNN_CACHE", str(Path(tempfile.gettempdir()) / f"leakyrnn-tests-{getpass.getuser()}"))
 
+SLOW = {line.strip() for line in (Path(__file__).parent / "slow.txt").read_text().splitlines()
+        if line.strip() and not line.startswith("#")}  # "tests/test_x.py::test_name", every parameter of it
+
+
+def pytest_collection_modifyitems(items):
+    """Mark the tests that tests/slow.txt lists slow."""
+    for item in items:
+        if item.nodeid.split("[")[0] in SLOW:
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture(scope="module")
 def one_torch_thread():

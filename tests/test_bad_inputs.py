@@ -370,16 +370,16 @@ FOLDER_CASES = [
      [*TINY, "--logdir", "d", "--resume"], 2, "d/train.lock is a symbolic link", {}),
     ("--resume of a grid with a run folder a symbolic link", then(made(*GRID, logdir="G"), linked_run_folder),
      [*TINY, *GRID, "--logdir", "G", "--resume"], 2, "G/gd_lr0.3_sigmoid_h6_seed0 is a symbolic link", {}),
-    ("--resume of a grid without its LIST flags", made(*GRID, logdir="G"), [*TINY, "--logdir", "G", "--resume"], 2,
+    ("--resume of a grid without its LIST flags nor grid.json", then(made(*GRID, logdir="G"), lambda: os.remove("G/grid.json")),
+     [*TINY, "--logdir", "G", "--resume"], 2,
      "--resume: G is a grid's folder (its runs: gd_lr0.1_sigmoid_h6_seed0, gd_lr0.3_sigmoid_h6_seed0); resume it "
      "with the LIST flags that made it", {}),
     ("--resume of a grid with other LIST values", made(*GRID, logdir="G"),
      [*TINY, "--lr", "0.1,1", "--logdir", "G", "--resume"], 2,
-     "--resume: G holds runs this grid does not (gd_lr0.3_sigmoid_h6_seed0); resume it with the LIST flags that "
-     "made it", {}),
+     "--resume: --lr 0.1,1 (it was made with 0.1,0.3) contradicts G; leave it out: --resume --logdir G alone takes "
+     "every setting from the folder (--epochs may extend it)", {}),
     ("--resume of a single run with LIST flags", made(), [*TINY, *GRID, "--logdir", "d", "--resume"], 2,
-     "--resume: d holds a single run (checkpoint.pt), not a grid; resume it without LIST flags of several values",
-     {}),
+     "--resume: --lr 0.1,0.3 (it was made with 1) contradicts d", {}),
     ("--resume with a wrong-shaped best_model", then(made(), wrong_best_model), [*TINY, "--logdir", "d", "--resume"],
      2, "does not fit this run (ValueError: its best_model's W is (3, 3) torch.float64, the network's (8, 11) "
         "torch.float64)", {}),

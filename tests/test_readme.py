@@ -131,7 +131,6 @@ def test_the_techniques_table_names_what_exists():
 
 
 SHORT_EPOCHS = 30  # the README's commands run with at most this many epochs
-SLOW = ("walk.py", "--task biped")  # commands that walk the biped or record its walking data: marked slow
 
 
 def readme_commands() -> list[str]:
@@ -170,9 +169,7 @@ def checkpoint_of_a_biped_run() -> str:
     return str(run / "checkpoint.pt")
 
 
-@pytest.mark.parametrize("command", [pytest.param(command, marks=[pytest.mark.slow] * any(word in command
-                                                                                      for word in SLOW))
-                                     for command in readme_commands()])
+@pytest.mark.parametrize("command", readme_commands())
 def test_every_command_the_readme_shows_runs(command, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     words = shortened_epochs(shlex.split(command))

@@ -86,7 +86,8 @@ def test_corrupt_checkpoint_gets_a_clear_error(tmp_path, finished_run):
 
 
 @pytest.mark.parametrize("change, message", [
-    (["--lr", "0.1"], "written with another configuration"),
+    (["--lr", "0.1"], "--resume: --lr 0.1 (it was made with 0.3) contradicts"),
+    (["--optimizer", "gd", "--hidden", "7"], "--optimizer gd (it was made with dbd); --hidden 7 (it was made with"),
 ])
 def test_resume_with_other_flags_is_refused(tmp_path, finished_run, change, message, capsys):
     logdir = tmp_path / "run"
