@@ -47,7 +47,7 @@ def plot_postures(hip, angles, record_hz: float, labels, path, every: float = 0.
         ax.set_ylabel("m")
     axes[-1, 0].set_xlabel("x (m)")
     figure.tight_layout()
-    figure.savefig(path, dpi=120)
+    figure.savefig(path, dpi=120, bbox_inches="tight", pad_inches=0.05)  # cropped to the walk's extent
     plt.close(figure)
 
 

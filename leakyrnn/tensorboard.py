@@ -3,9 +3,11 @@
 - :func:`write_error_layout`: a custom-scalars layout (the CUSTOM SCALARS tab) whose chart
   draws a run's training and test errors (2.16), the ``error/…`` scalars, in one plot.
 - :func:`write_grid_experiment` and :func:`write_grid_session`: a grid as an HParams
-  experiment (the HPARAMS tab), every varied setting a hyperparameter and the final and
-  best errors the metrics, so the runs can be sorted, filtered and compared side by side.
-  The experiment lives in the grid's directory, each run's session in the run's directory.
+  experiment (the HPARAMS tab), every varied setting a hyperparameter and the final training
+  and test errors the metrics (the last points of each run's ``error/…`` curves, so the Scalars
+  tab gains no one-point charts), so the runs can be sorted, filtered and compared side by side.
+  The experiment lives in the grid's first run's directory (a directory of its own would show
+  as a run "." beside the runs), each run's session in the run's directory.
 
 ``tensorboard --logdir <grid directory>`` shows both.
 """
@@ -19,8 +21,7 @@ from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
 
 ERROR_LAYOUT = {"errors (2.16)": {"training and test error": ["Multiline", [r"^error/"]]}}
-METRICS = ("final_train_error", "best_train_error", "final_test_error", "best_test_error")
-METRIC_TAGS = {name: f"hparams/{name}" for name in METRICS}
+METRICS = ("error/train", "error/test")  # the curves training logs: a session's metric is its curve's last point
 
 
 def write_error_layout(writer: SummaryWriter) -> None:
@@ -38,22 +39,19 @@ def _hparams(varied: dict[str, list], settings: dict) -> dict:
     return {name: _as_hparam(settings[name], values) for name, values in varied.items()}
 
 
-def write_grid_experiment(grid_dir: Path, varied: dict[str, list]) -> None:
-    """The grid's HParams experiment: ``varied`` (setting → its values) as hyperparameters, :data:`METRICS`."""
+def write_grid_experiment(run_dir: Path, varied: dict[str, list]) -> None:
+    """The grid's HParams experiment, in ``run_dir`` (one of its runs' folders): ``varied`` (setting → its
+    values) as hyperparameters, :data:`METRICS` as metrics."""
     first = {name: values[0] for name, values in varied.items()}
     domains = {name: [_as_hparam(value, values) for value in values] for name, values in varied.items()}
-    experiment, _, _ = hparams(_hparams(varied, first), dict.fromkeys(METRIC_TAGS.values(), 0.0), domains)
-    with SummaryWriter(str(grid_dir)) as writer:
+    experiment, _, _ = hparams(_hparams(varied, first), dict.fromkeys(METRICS, 0.0), domains)
+    with SummaryWriter(str(run_dir)) as writer:
         writer.file_writer.add_summary(experiment)
 
 
-def write_grid_session(run_dir: Path, varied: dict[str, list], settings: dict, summary: dict) -> None:
-    """A finished run of the grid as an HParams session: its ``settings`` and its errors from ``summary``
-    (a run's ``summary.json``), the errors as scalars ``hparams/<metric>`` at its last epoch."""
-    metrics = {METRIC_TAGS[name]: float(summary[name]) for name in METRICS}
-    _, session_start, session_end = hparams(_hparams(varied, settings), metrics)
+def write_grid_session(run_dir: Path, varied: dict[str, list], settings: dict) -> None:
+    """A finished run of the grid as an HParams session of its ``settings``; its metrics are its curves."""
+    _, session_start, session_end = hparams(_hparams(varied, settings), dict.fromkeys(METRICS, 0.0))
     with SummaryWriter(str(run_dir)) as writer:
         writer.file_writer.add_summary(session_start)
-        for tag, value in metrics.items():
-            writer.add_scalar(tag, value, summary["epochs_run"])
         writer.file_writer.add_summary(session_end)

@@ -27,24 +27,23 @@ def test_the_layout_draws_training_and_test_error_in_one_chart(tmp_path):
 
 def test_a_grid_is_an_hparams_experiment_with_one_session_per_run(tmp_path):
     varied = {"lr": [0.3, 1], "optimizer": ["gd", "momentum"], "grad_threshold": [None, 10.0]}
-    write_grid_experiment(tmp_path, varied)
-    runs = [({"lr": 0.3, "optimizer": "gd", "grad_threshold": None}, 5.0),
-            ({"lr": 1, "optimizer": "momentum", "grad_threshold": 10.0}, 2.0)]
-    for k, (settings, error) in enumerate(runs):
-        summary = {"final_train_error": error, "best_train_error": error - 1, "final_test_error": error + 1,
-                   "best_test_error": error + 0.5, "epochs_run": 100}
-        write_grid_session(tmp_path / f"run{k}", varied, settings, summary)
+    runs = [{"lr": 0.3, "optimizer": "gd", "grad_threshold": None},
+            {"lr": 1, "optimizer": "momentum", "grad_threshold": 10.0}]
+    for k, settings in enumerate(runs):
+        write_grid_session(tmp_path / f"run{k}", varied, settings)
+    write_grid_experiment(tmp_path / "run0", varied)
 
-    content = read(tmp_path).PluginTagToContent("hparams")[hparams_metadata.EXPERIMENT_TAG]
+    assert not list(tmp_path.glob("events.*")), "the grid's folder is no run of its own"
+    content = read(tmp_path / "run0").PluginTagToContent("hparams")[hparams_metadata.EXPERIMENT_TAG]
     experiment = hparams_metadata.parse_experiment_plugin_data(content)
     domains = {info.name: [value.WhichOneof("kind") and getattr(value, value.WhichOneof("kind"))
                            for value in info.domain_discrete.values] for info in experiment.hparam_infos}
     assert domains == {"lr": [0.3, 1.0], "optimizer": ["gd", "momentum"], "grad_threshold": ["None", "10.0"]}
-    assert [info.name.tag for info in experiment.metric_infos] == [f"hparams/{name}" for name in METRICS]
+    assert [info.name.tag for info in experiment.metric_infos] == list(METRICS) == ["error/train", "error/test"]
 
     run = read(tmp_path / "run1")
     start = hparams_metadata.parse_session_start_info_plugin_data(
         run.PluginTagToContent("hparams")[hparams_metadata.SESSION_START_INFO_TAG])
     assert start.hparams["lr"].number_value == 1.0 and start.hparams["optimizer"].string_value == "momentum"
     assert start.hparams["grad_threshold"].string_value == "10.0"
-    assert [(event.step, event.value) for event in run.Scalars("hparams/best_test_error")] == [(100, 2.5)]
+    assert run.Tags()["scalars"] == [], "a session adds no scalars: its metrics are the run's curves"

@@ -482,12 +482,12 @@ def _main(argv=None) -> int:
             for (settings, run_config), summary, logdir in zip(population, summaries, logdirs):
                 report(summary, logdir, compiled)
                 write_outputs_picture(run_config, task, logdir)
-                write_grid_session(logdir, varied, settings, summary)
+                write_grid_session(logdir, varied, settings)
                 mine.append(run_result(label_of(settings), logdir))
         results = sweep.gather(mine)
         sweep.close()
         if sweep.is_leader:
-            write_grid_experiment(folder, varied)
+            write_grid_experiment(folders[id(runs[0][1])], varied)
             picture, table = write_report(results, folder, f"{config.task}: {', '.join(varied)}")
             print(table.read_text())
             print(f"grid in {folder}/: {picture.name}, {table.name}; "
