@@ -239,7 +239,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK,
                         help="the biped training checkpoint to start from (default: the bundled walker)")
-    parser.add_argument("--generations", type=number(int, 1, True), default=20)
+    parser.add_argument("--generations", type=number(int, 1, True), default=20,
+                        help="CMA-ES generations to run, each one walk of every candidate (default 20)")
     parser.add_argument("--population", type=number(int, 2, True), default=None,
                         help="candidates per generation (default: cma's, 4 + 3 ln(dimension))")
     parser.add_argument("--sigma", type=number(float), default=0.01, help="CMA-ES's initial step size (default 0.01)")
@@ -253,7 +254,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                              "recurrent_weights (its other columns), tau (default all three)")
     parser.add_argument("--imitation-weight", type=number(float, 0.0, True), default=0.01, metavar="LAMBDA",
                         help="λ, the weight of the imitation error E in J (>= 0; default 0.01)")
-    parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment")
+    parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment",
+                        help=f"the PD law the walks go through: {', '.join(closed_loop.PD_LAWS)} (docs/pd_laws.md; "
+                             f"default segment)")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default runs/finetune/<checkpoint name>_seed<seed>; never overwritten)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -120,8 +120,11 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", type=Path, nargs="+", default=[BUNDLED_NETWORK], metavar="PATH",
                         help="biped training checkpoints (default: the bundled walker); several are benched "
                              "side by side")
-    parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[4.5, 5.5], metavar="LIST")
-    parser.add_argument("--pd-law", type=listing(choice(closed_loop.PD_LAWS)), default=["segment"], metavar="LIST")
+    parser.add_argument("--u0", type=listing(number(float, low=-math.inf)), default=[4.5, 5.5], metavar="LIST",
+                        help="tonic inputs, comma-separated, walked as one batch in every scenario (default 4.5,5.5)")
+    parser.add_argument("--pd-law", type=listing(choice(closed_loop.PD_LAWS)), default=["segment"], metavar="LIST",
+                        help=f"PD laws each network walks through, comma-separated: {', '.join(closed_loop.PD_LAWS)} "
+                             f"(docs/pd_laws.md; default segment)")
     parser.add_argument("--seconds", type=number(float, low=PUSH_TIME), default=8.0,
                         help=f"how long each walk lasts (> {PUSH_TIME:g} s, the kicks' time; default 8)")
     parser.add_argument("--out", type=Path, default=Path("runs") / "robustness",

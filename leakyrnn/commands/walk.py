@@ -89,7 +89,8 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--integrator", type=choice(INTEGRATORS), default="rk4",
                         help=f"the body's integration scheme at 10 kHz: {' or '.join(INTEGRATORS)} (default rk4)")
     parser.add_argument("--push", type=listing(push_event), default=[], metavar="T:DV[,T:DV...]",
-                        help="whole-body horizontal velocity changes of DV m/s at times T s (0 <= T < --seconds)")
+                        help="whole-body horizontal velocity changes of DV m/s at times T s (0 <= T < --seconds; "
+                             "default none)")
     parser.add_argument("--slope", type=number(float, low=-MAX_SLOPE_DEG, high=MAX_SLOPE_DEG), default=0.0,
                         metavar="DEG", help="ground inclination in degrees, uphill along +x if positive "
                                             f"(|DEG| < {MAX_SLOPE_DEG:g}; default 0)")
@@ -100,7 +101,8 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default runs/walk/ and a name of the controller, u0 and every condition not "
                              "at its default, such as rnn_u0-4.5,5.5_slope2; never overwritten)")
-    parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif")
+    parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif, its time in the "
+                        "corner (about 2 s of writing per second walked and walker, with a progress bar)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
