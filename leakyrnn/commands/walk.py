@@ -102,7 +102,7 @@ def build_parser() -> OneLineParser:
                         help="output folder (default runs/walk/ and a name of the controller, u0 and every condition not "
                              "at its default, such as rnn_u0-4.5,5.5_slope2; never overwritten)")
     parser.add_argument("--gif", action="store_true", help="also write an animation, walk.gif, its time in the "
-                        "corner (about 2 s of writing per second walked and walker, with a progress bar)")
+                        "corner (20 s of three walkers take about 2 min to draw; a progress bar shows them)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
