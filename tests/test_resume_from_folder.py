@@ -39,7 +39,9 @@ def test_a_grid_resumes_from_its_folder_alone(tmp_path):
     assert quietly([*grid, "--epochs", "20", "--logdir", str(tmp_path / "long")]) == 0
     assert quietly(["--resume", "--logdir", str(tmp_path / "short"), "--epochs", "20", "--no-progress"]) == 0
     assert (tmp_path / "short" / "table.md").read_text() == (tmp_path / "long" / "table.md").read_text()
-    assert json.loads((tmp_path / "short" / "grid.json").read_text())["base"]["epochs"] == 20
+    table = (tmp_path / "short" / "table.md").read_text()  # extended once, it resumes as the longer grid
+    assert quietly(["--resume", "--logdir", str(tmp_path / "short"), "--no-progress"]) == 0
+    assert (tmp_path / "short" / "table.md").read_text() == table
 
 
 def test_a_contradicting_flag_is_refused_and_named(tmp_path, capsys):

@@ -19,7 +19,7 @@ EXTENDABLE = ("epochs",)  # what a resume may change
 
 
 def write_grid_file(folder: Path, base: TrainConfig, varied: dict[str, list]) -> None:
-    """Record in ``folder`` the grid's shared configuration and the values it varies."""
+    """Record in ``folder``, as a new grid begins there, its shared configuration and the values it varies."""
     folder.mkdir(parents=True, exist_ok=True)
     write_json({"base": asdict(base), "varied": varied}, folder / GRID_FILE)
 
@@ -35,16 +35,19 @@ def checkpoint_config(run_dir: Path) -> TrainConfig:
 
 def saved_settings(folder: Path) -> tuple[TrainConfig, dict[str, list]] | None:
     """(the shared configuration, the grid's varied values) that ``folder`` holds: a run's ({} varied),
-    a grid's from its grid.json, or None where it holds neither (a folder not begun, an older grid)."""
+    a grid's from its grid.json (the epochs its runs were carried on to, where a resume extended them),
+    or None where it holds neither (a folder not begun, an older grid)."""
     if os.path.lexists(folder / "checkpoint.pt"):
         return checkpoint_config(folder), {}
-    if (folder / GRID_FILE).is_file():
-        try:
-            saved = json.loads((folder / GRID_FILE).read_text(encoding="utf-8"))
-            return TrainConfig.from_dict(saved["base"]), {name: list(values) for name, values in saved["varied"].items()}
-        except (ValueError, TypeError, KeyError, AttributeError) as error:
-            raise ValueError(f"--resume: {folder / GRID_FILE} is not a grid's record ({type(error).__name__})") from None
-    return None
+    if not (folder / GRID_FILE).is_file():
+        return None
+    try:
+        saved = json.loads((folder / GRID_FILE).read_text(encoding="utf-8"))
+        base, varied = TrainConfig.from_dict(saved["base"]), {name: list(values) for name, values in saved["varied"].items()}
+    except (ValueError, TypeError, KeyError, AttributeError) as error:
+        raise ValueError(f"--resume: {folder / GRID_FILE} is not a grid's record ({type(error).__name__})") from None
+    epochs = [checkpoint_config(path.parent).epochs for path in folder.glob("*/checkpoint.pt")]
+    return replace(base, epochs=max([base.epochs, *epochs])), varied
 
 
 def _same(name: str, a, b) -> bool:

@@ -468,7 +468,7 @@ def _main(argv=None) -> int:
         sweep = Sweep(config.device)  # under torchrun, each rank trains its share of the grid
         folder = args.logdir if args.resume else sweep.leaders(fresh_directory(  # rank 0 names it for all
             args.logdir or Path("runs") / config.task / grid_name(varied)))
-        if sweep.is_leader:
+        if sweep.is_leader and not args.resume:
             write_grid_file(folder, config, varied)
         folders = {id(run_config): folder / name for (_, run_config), name in zip(runs, names)}
         mine = []
