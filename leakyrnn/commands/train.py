@@ -6,13 +6,14 @@
     python train.py --study list                      # the thesis's figures and tables as presets (--study NAME)
     tensorboard --logdir runs                         # overlay every run's curves
 
-Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
-into its directory (by default a name under runs/ built from the flags).  A
+Each run writes TensorBoard curves, curves.csv, summary.json, checkpoint.pt and
+outputs.png into its directory (by default a name under runs/ built from the flags).  A
 grid also writes comparison.png (the runs' curves overlaid) and table.md.
 Flags marked LIST take comma-separated values; a LIST flag with several values
 makes a grid.  --resume continues the run (or grid) in --logdir, from wherever it
-was stopped; it never overwrites files it cannot continue from (a folder with
-results but no checkpoint.pt is refused).  One process at a time writes a run's
+was stopped, every setting read from the folder (a flag that contradicts it is
+refused; --epochs may extend the run); it never overwrites files it cannot
+continue from (a folder with results but no checkpoint.pt is refused).  One process at a time writes a run's
 folder.  Bad input gets one line on stderr and exit status 2; Ctrl-C (or SIGTERM)
 one line with the command that resumes, and exit status 130 (143).
 """
