@@ -47,6 +47,7 @@ def draw_configurations(configurations: list[tuple[str, list[dict]]], title: str
                         dpi: int = 100) -> Path:
     """Draw ``configurations`` — (label, the curves of its seeds) — into ``path`` (PNG)."""
     from matplotlib.figure import Figure  # here, not at import: it costs a second of every command's start-up
+    from matplotlib.ticker import FuncFormatter, LogFormatter
 
     columns = 1 if len(configurations) <= 16 else 2
     rows = -(-len(configurations) // columns)
@@ -63,6 +64,8 @@ def draw_configurations(configurations: list[tuple[str, list[dict]]], title: str
         axis.set_title(f"{name} error (2.16)")
         axis.set_xlabel("epoch")
         axis.set_yscale("log")
+        axis.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))  # 0.1, 1, 10, not 10⁻¹, …
+        axis.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))  # a short range: 6, 20, not 6×10⁰, …
         axis.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("mean error per pattern" + (" (seeds: mean, band min-max)"
                                                    if any(len(c) > 1 for _, c in configurations) else ""))
