@@ -62,7 +62,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import PIL.Image
@@ -479,13 +479,15 @@ class Run:
     def _load(self, config: TrainConfig) -> None:
         path = self.logdir / "checkpoint.pt"
         state = load_checkpoint(path, kind=config.task, keys=CHECKPOINT_KEYS, n_input=self.network.n_input)
-        try:  # whether to stop early is no part of the run: a resume may change it
-            same = replace(TrainConfig.from_dict(state["config"]), early_stop=config.early_stop) == config
+        try:  # the epochs may differ (a run carried on further), and early stop (it decides when a run ends)
+            saved = asdict(TrainConfig.from_dict(state["config"]))
+            differ = [name for name, value in asdict(config).items()
+                      if name not in ("epochs", "early_stop") and saved[name] != value]
         except (TypeError, ValueError):
-            same = False
-        if not same:
-            raise CheckpointError(f"checkpoint {path} was written with another configuration; "
-                                  f"resume with the same flags")
+            differ = ["its configuration, which this version does not read"]
+        if differ:
+            raise CheckpointError(f"checkpoint {path} was written with another configuration "
+                                  f"({', '.join(differ)}); resume with the same settings")
         try:
             self.network.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])

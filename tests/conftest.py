@@ -1,9 +1,27 @@
-"""Fixtures shared by several test modules."""
+"""Fixtures shared by several test modules, and where the tests keep their caches."""
+
+import getpass
+import os
+import tempfile
+from pathlib import Path
 
 import pytest
 import torch
 
 from leakyrnn import kernels
+# The walking data the tests record is cached in the system's temporary folder (one per user, kept
+# between sessions: recording it takes minutes), never in the user's ~/.cache; CI sets its own.
+os.environ.setdefault("LEAKYRNN_CACHE", str(Path(tempfile.gettempdir()) / f"leakyrnn-tests-{getpass.getuser()}"))
+
+SLOW = {line.strip() for line in (Path(__file__).parent / "slow.txt").read_text().splitlines()
+        if line.strip() and not line.startswith("#")}  # "tests/test_x.py::test_name", every parameter of it
+
+
+def pytest_collection_modifyitems(items):
+    """Mark the tests that tests/slow.txt lists slow."""
+    for item in items:
+        if item.nodeid.split("[")[0] in SLOW:
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="module")

@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from leakyrnn.checkpoint import (CheckpointError, FolderInUse, atomic_writer, claim, load_checkpoint, save_atomically,
                                  write_json)
@@ -137,8 +138,9 @@ class WalkObjective:
 
 
 def run(objective: WalkObjective, generations: int, sigma: float, seed: int, population, out: Path,
-        settings: dict, payload: dict, log=print) -> dict:
-    """CMA-ES on ``objective`` for ``generations``; writes --out's files (module docs) and returns the summary."""
+        settings: dict, payload: dict, log=tqdm.write, progress: bool = False) -> dict:
+    """CMA-ES on ``objective`` for ``generations``; writes --out's files (module docs) and returns the summary.
+    ``progress``: a bar over the generations (``log`` prints above it)."""
     import cma
     from torch.utils.tensorboard import SummaryWriter
 
@@ -177,7 +179,8 @@ def run(objective: WalkObjective, generations: int, sigma: float, seed: int, pop
         writer.add_custom_scalars({"CMA-ES": {"objective J": ["Multiline", [r"^objective/"]]}})
         weights = objective.network(best_x).state_dict()
         record(0, best.objective, best.objective)
-        for generation in range(1, generations + 1):
+        for generation in tqdm(range(1, generations + 1), desc="generations", unit="generation",
+                               disable=not progress):
             candidates = strategy.ask()
             scores = objective.scores(candidates)
             strategy.tell(candidates, [score.objective for score in scores])
@@ -242,7 +245,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--checkpoint", type=Path, default=BUNDLED_NETWORK,
                         help="the biped training checkpoint to start from (default: the bundled walker)")
     parser.add_argument("--generations", type=number(int, 1, True, MAX_GENERATIONS), default=20,
-                        help=f"generations of CMA-ES (< {MAX_GENERATIONS}; default 20)")
+                        help=f"CMA-ES generations to run, each one walk of every candidate (< {MAX_GENERATIONS}; "
+                             f"default 20)")
     parser.add_argument("--population", type=number(int, 2, True, MAX_POPULATION), default=None,
                         help=f"candidates per generation, in [2, {MAX_POPULATION}) (default: cma's, 4 + 3 ln(dimension))")
     parser.add_argument("--sigma", type=number(float, high=MAX_SIGMA), default=0.01,
@@ -259,9 +263,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                              "recurrent_weights (its other columns), tau (default all three)")
     parser.add_argument("--imitation-weight", type=number(float, 0.0, True), default=0.01, metavar="LAMBDA",
                         help="λ, the weight of the imitation error E in J (>= 0; default 0.01)")
-    parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment")
+    parser.add_argument("--pd-law", type=choice(closed_loop.PD_LAWS), default="segment",
+                        help=f"the PD law the walks go through: {', '.join(closed_loop.PD_LAWS)} (docs/pd_laws.md; "
+                             f"default segment)")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default runs/finetune/<checkpoint name>_seed<seed>; never overwritten)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     outside = [u for u in args.u0 if u not in TRAIN_U0]
     if outside:
@@ -301,7 +308,7 @@ def _main(argv=None) -> int:
                 "dimension": objective.dimension}
     try:
         summary = run(objective, args.generations, args.sigma, args.seed, args.population, out, settings,
-                      {"config": config})
+                      {"config": config}, progress=not args.no_progress)
     except KeyboardInterrupt:
         print(f"python -m thesis.finetune: interrupted; {out}/checkpoint.pt holds the best network so far",
               file=sys.stderr)

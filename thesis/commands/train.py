@@ -6,13 +6,14 @@
     python train.py --study list                      # the thesis's figures and tables as presets (--study NAME)
     tensorboard --logdir runs                         # overlay every run's curves
 
-Each run writes TensorBoard curves, curves.csv, summary.json and checkpoint.pt
-into its directory (by default a name under runs/ built from the flags).  A
+Each run writes TensorBoard curves, curves.csv, summary.json, checkpoint.pt and
+outputs.png into its directory (by default a name under runs/ built from the flags).  A
 grid also writes comparison.png (the runs' curves overlaid) and table.md.
 Flags marked LIST take comma-separated values; a LIST flag with several values
 makes a grid.  --resume continues the run (or grid) in --logdir, from wherever it
-was stopped; it never overwrites files it cannot continue from (a folder with
-results but no checkpoint.pt is refused).  One process at a time writes a run's
+was stopped, every setting read from the folder (a flag that contradicts it is
+refused; --epochs may extend the run); it never overwrites files it cannot
+continue from (a folder with results but no checkpoint.pt is refused).  One process at a time writes a run's
 folder.  Bad input gets one line on stderr and exit status 2; Ctrl-C (or SIGTERM)
 one line with the command that resumes, and exit status 130 (143).
 """
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import shlex
 import sys
@@ -33,12 +35,14 @@ import torch
 from leakyrnn import kernels
 from leakyrnn.activations import ACTIVATION_NAMES
 from leakyrnn.checkpoint import FolderInUse, FolderLock, is_temporary
-from thesis.cli import (OneLineParser, choice, error_exit, format_value, fresh_directory, listing, number,
-                          shortened)
+from leakyrnn.interrupts import run_tool
+from leakyrnn.outputs_picture import write_outputs_picture
+from leakyrnn.paths import read_text
+from thesis.cli import (OneLineParser, add_version, choice, error_exit, format_value, fresh_directory, invocation,
+                        listing, number, program_name, shortened)
+from thesis.commands.saved import adopt, existing_names, saved_settings, write_grid_file
 from thesis.distributed import Sweep, environment_int
 from thesis.grid import expand_grid, label_of, run_result, write_report
-from leakyrnn.interrupts import run_tool
-from leakyrnn.paths import read_text
 from thesis.studies import run_study, split_study
 from leakyrnn.tasks import TaskShape, figure8_shape, figure8_task
 from leakyrnn.tasks.figure8 import PERIOD, PERIODS
@@ -50,6 +54,7 @@ from biped.data import TARGETS
 from biped.task import biped_shape, biped_task
 
 TASKS = tuple(TASK_DEFAULTS)
+PROGRAM = program_name("train.py", "leakyrnn-train")
 BYTES = 8  # a float64
 MAX_POPULATION = 1024  # runs trained as one batch, and threads they are split over
 
@@ -131,6 +136,9 @@ HELP = {
     "loss": "mse (2.16) or xent (3.13)", "l1": "Λ of L1 (3.16)", "l2": "Λ of L2 (3.18)",
     "dropout": "none, random:P (isolate round(P·hidden) neurons each epoch) or groups (3.8)",
     "clip_norm": "Pascanu's parameter-gradient norm clipping; 'none' = off",
+    "activation": f"the hidden and output neurons' σ: {', '.join(ACTIVATION_NAMES)} (3.3), (4.5)-(4.7)",
+    "hidden": "hidden neurons (the network has inputs + hidden + outputs neurons)",
+    "seed": "the seed of the initial W (and of random dropout); several seeds repeat a configuration",
     "tau_min": "floor of the time constants (3.9)",
     "grad_threshold": "error-gradient normalisation (4.9) inside the backward; 'none' = off",
     "cost_patterns": "the cost a step trains on over its patterns: the mean or the sum of (2.16) "
@@ -150,15 +158,19 @@ def default_text(name: str) -> str:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = OneLineParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=TASKS, default="figure8")
+    parser = OneLineParser(prog=PROGRAM, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(parser)
+    parser.add_argument("--task", choices=TASKS, default=None,
+                        help="figure8: the chapter-3 figure 8s, 8 training and 8 test patterns (docs/figure8.md); "
+                             "figure8_single: trained on θ = 0 alone, tested on θ = π/8 (Figure 3.6); biped: the "
+                             "chapter-4 walking angles (docs/biped.md#training-data) (default figure8)")
 
     def setting(name: str, parse, help_text: str = "", **options):
         """A flag for TrainConfig's ``name``; unset (None) means the task's default."""
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=parse, default=None,
                             help=f"{help_text} ({default_text(name)})".lstrip(), **options)
 
-    setting("epochs", positive_int)
+    setting("epochs", positive_int, "epochs to train; with --resume, more than the run's own carries it on")
     for name, parse in GRID_FLAGS.items():
         setting(name, listing(parse), HELP.get(name, ""), metavar="LIST")
     setting("dt", positive_float, "Euler step; the thesis's learning constants assume dt = 1 for the figure 8")
@@ -171,7 +183,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             "epoch; docs/model.md#per-pattern-updates)")
     setting("threshold_scale", positive_float, "(4.9) acts on ‖z(k)‖ / this: the threshold applied to z(k) is "
             "--grad-threshold times this (chapter 4's candidate reading: dt, the adjoint without e's dt)")
-    setting("tau_init", positive_float)
+    setting("tau_init", positive_float, "every neuron's initial time constant τ")
     setting("init_range", positive_float, "initial W uniform in ±this")
     setting("segment_length", positive_int, "keep the trajectory only every this many steps and recompute it "
             "in the backward: the same gradients in less memory (None: keep every step)")
@@ -190,17 +202,23 @@ def parse_args(argv=None) -> argparse.Namespace:
     setting("dropout_eval", choice(DROPOUT_EVALUATIONS), "how a dropout run is scored: scaled (random "
             "isolation with its hidden neurons' outgoing weights times 1 - p; groups with the hidden → output "
             "weights halved) or full (the whole W as trained; docs/model.md#dropout)")
-    setting("dtype", choice(("float64", "float32")))
-    setting("device", str)
-    setting("eval_every", positive_int)
+    setting("dtype", choice(("float64", "float32")), "the parameters' and the task's type: float64 or float32 "
+            "(docs/performance.md)")
+    setting("device", str, "where the run trains: cpu, or a CUDA device such as cuda:0")
+    setting("eval_every", positive_int, "score both sets (the curves, the best errors, divergence) every "
+            "this many epochs")
     setting("plot_every", number(int, 0, True), "figures of outputs against targets every this many epochs; 0: none")
-    setting("checkpoint_every", positive_int)
+    setting("checkpoint_every", positive_int, "write checkpoint.pt every this many epochs (and at the end), "
+            "where --resume continues from")
     parser.add_argument("--logdir", type=Path, default=None,
-                        help="default: runs/<task>/<name built from the flags>")
-    parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir")
+                        help="the run's or grid's folder (default: runs/<task>/<a name built from the flags "
+                             "that act on the run>; never overwritten)")
+    parser.add_argument("--resume", action="store_true", help="continue the run or grid in --logdir, every setting "
+                        "taken from it (its checkpoint.pt or grid.json); a flag given beside it must agree, --epochs "
+                        "may extend it")
     parser.add_argument("--population", type=number(int, high=MAX_POPULATION + 1), default=32,
                         help="a grid trains up to this many runs of the same shape as one batch (1: one by one; "
-                             f"at most {MAX_POPULATION})")
+                             f"at most {MAX_POPULATION}; default 32); the results do not depend on it")
     parser.add_argument("--threads", type=number(int, high=MAX_POPULATION + 1), default=None,
                         help="threads a population's kernels split its networks over; the results do not "
                              "depend on it (default LEAKYRNN_THREADS, else the cores this process may use, "
@@ -258,7 +276,7 @@ def base_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]
     varied = {name: values for name, values in given.items() if len(values) > 1}
     shared = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
               if getattr(args, f.name, None) is not None and f.name not in GRID_FLAGS and f.name != "task"}
-    return TrainConfig.for_task(args.task, **reading(args), **shared, **single), varied
+    return TrainConfig.for_task(args.task or TASKS[0], **reading(args), **shared, **single), varied
 
 
 def reading(args: argparse.Namespace) -> dict:
@@ -266,18 +284,37 @@ def reading(args: argparse.Namespace) -> dict:
     beside it override."""
     if args.reading is None:
         return {}
-    if not args.task.startswith("figure8"):
-        raise ValueError(f"--reading {args.reading} is a reading of the figure 8; --task {args.task} has none")
+    task = args.task or TASKS[0]
+    if not task.startswith("figure8"):
+        raise ValueError(f"--reading {args.reading} is a reading of the figure 8; --task {task} has none")
     return FIGURE8_READINGS[args.reading]
 
 
+def resolved_config(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, list]]:
+    """:func:`base_config`, or with --resume what the folder holds (its checkpoint.pt or grid.json), the
+    flags given beside it checked against it."""
+    saved = saved_settings(args.logdir) if args.resume else None
+    if saved is None:
+        return base_config(args)
+    given = {name: getattr(args, name) for name in ("task", *(f.name for f in fields(TrainConfig)))
+             if getattr(args, name, None) is not None}
+    return adopt(args.logdir, given, *saved), saved[1]
+
+
+# The settings only one optimizer uses: another's run is not named by them.
+OPTIMIZER_SETTINGS = {"momentum": ("momentum",), "dbd": ("dbd_lambda", "dbd_phi", "dbd_theta", "error_cap")}
+
+
 def run_name(config: TrainConfig) -> str:
-    """A directory name from the settings that differ from the defaults (hashed past 120 bytes)."""
+    """A directory name from the settings that differ from the defaults and act on the run (its
+    optimizer's own settings only; hashed past 120 bytes)."""
     defaults = TrainConfig.for_task(config.task)
     parts = [f"{config.optimizer}_lr{format_value(config.lr)}", config.activation, f"h{config.hidden}"]
+    unused = {name for optimizer, names in OPTIMIZER_SETTINGS.items() if optimizer != config.optimizer
+              for name in names}
     for field in fields(TrainConfig):
         if field.name in ("task", "epochs", "lr", "optimizer", "activation", "hidden", "seed", "device",
-                          "eval_every", "plot_every", "checkpoint_every"):
+                          "eval_every", "plot_every", "checkpoint_every") or field.name in unused:
             continue
         value = getattr(config, field.name)
         if value != getattr(defaults, field.name):
@@ -335,7 +372,25 @@ def check_grid_folder(folder: Path, names: list[str]) -> None:
                          f"{', …' if len(others) > 2 else ''}); resume it with the LIST flags that made it")
 
 
-def report(summary: dict, logdir: Path) -> None:
+def finished_at(folder: Path, epochs: int) -> bool:
+    """Whether the run in ``folder`` finished (its summary.json) at ``epochs``: resumed, it is left as it is."""
+    try:
+        summary = json.loads(read_text(folder / "summary.json"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and (summary.get("config") or {}).get("epochs") == epochs
+
+
+def kernel_compilations() -> int:
+    """How many numba kernels this process has compiled so far, rather than loaded from numba's disk cache."""
+    from leakyrnn.kernels import compiler
+
+    loops = [*(compiler.state["compiled"] or {}).values(), *(compiler._parallel.get("loops") or {}).values()]
+    return sum(sum(loop.stats.cache_misses.values()) for loop in loops)
+
+
+def report(summary: dict, logdir: Path, compiled: bool = False) -> None:
+    """The run's line; ``compiled``: its wall time includes compiling the numba kernels, which says so."""
     def shown(value):
         return "—" if value is None else f"{value:.4f}"
 
@@ -343,11 +398,12 @@ def report(summary: dict, logdir: Path) -> None:
         summary.get("verdict"), "done")
     if summary.get("verdict") == "too short to judge":
         window = summary["config"]["divergence_window"]
-        print(f"train.py: {logdir.name} ends above its untrained error after {summary['epochs_run']} epochs; "
+        print(f"{PROGRAM}: {logdir.name} ends above its untrained error after {summary['epochs_run']} epochs; "
               f"the divergence rule needs {window // 2} (half of --divergence-window {window}) to judge it",
               file=sys.stderr)
     print(f"{logdir.name}: {state} after {summary['epochs_run']} epochs, "
-          f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch; training error "
+          f"{1e3 * summary['seconds_per_epoch']:.2f} ms/epoch"
+          f"{' (a first compile of the numba kernels included)' if compiled else ''}; training error "
           f"{shown(summary['final_train_error'])} (best {shown(summary['best_train_error'])}), test error "
           f"{shown(summary['final_test_error'])} (best {shown(summary['best_test_error'])})")
 
@@ -370,7 +426,7 @@ def resume_command(argv: list[str], folder: Path) -> str:
             skip = True
         elif token != "--resume" and not token.startswith("--logdir="):
             kept.append(token)
-    return shlex.join(["python", "train.py", *kept, "--logdir", str(folder), "--resume"])
+    return shlex.join([*invocation(PROGRAM), *kept, "--logdir", str(folder), "--resume"])
 
 
 @contextlib.contextmanager
@@ -391,7 +447,7 @@ def _quiet_writer_threads():
 
 def main(argv=None) -> int:
     with _quiet_writer_threads():
-        return run_tool("train.py", _main, argv)
+        return run_tool(PROGRAM, _main, argv)
 
 
 def _main(argv=None) -> int:
@@ -400,13 +456,13 @@ def _main(argv=None) -> int:
         if study is not None:
             return run_study(study, argv, main)
     except ValueError as error:
-        print(f"train.py: error: {error}", file=sys.stderr)
+        print(f"{PROGRAM}: error: {error}", file=sys.stderr)
         return 2
     args = parse_args(argv)
     kernels.set_num_threads(args.threads)
     folder = None  # the run's or grid's directory, once chosen
     try:
-        config, varied = base_config(args)
+        config, varied = resolved_config(args)
         runs = expand_grid(config, varied)
         check_size(config, min(len(runs), args.population))
         task = build_task(config)
@@ -416,36 +472,48 @@ def _main(argv=None) -> int:
                                  "process: run it without torchrun")
             folder = args.logdir if args.resume else fresh_directory(
                 args.logdir or Path("runs") / config.task / run_name(config))
+            compilations = kernel_compilations()
+            finished = args.resume and finished_at(folder, config.epochs)
             summary = fit(config, task, folder, progress=not args.no_progress,
                           resume=args.resume and continues(folder, in_grid=False))
-            report(summary, folder)
-            print(f"results in {folder}/ (summary.json, checkpoint.pt); "
-                  f"curves: tensorboard --logdir {folder.parent}")
+            report(summary, folder, kernel_compilations() > compilations)
+            if not finished:
+                write_outputs_picture(config, task, folder)
+            print(f"results in {folder}/ (summary.json, checkpoint.pt, outputs.png); "
+                  f"curves: tensorboard --logdir {folder}")
             return 0
         names = [run_name(run_config) for _, run_config in runs]
+        if args.resume and args.logdir.is_dir():  # its runs keep the folders they began in
+            for k, name in existing_names(args.logdir, [run_config for _, run_config in runs]).items():
+                names[k] = name
         if len(set(names)) < len(names):
             twice = sorted({name for name in names if names.count(name) > 1})
-            raise ValueError(f"two runs of the grid would share the folder {twice[0]}")
+            raise ValueError(f"two runs of the grid would share the folder {twice[0]}: they differ only in "
+                             f"settings their optimizer does not use")
         if args.resume:
             check_grid_folder(args.logdir, names)
         sweep = Sweep(config.device)  # under torchrun, each rank trains its share of the grid
-        if sweep.world_size > 1 and args.logdir is None:
-            raise ValueError("a grid under torchrun needs --logdir, the same directory on every rank")
-        folder = args.logdir if args.resume or sweep.world_size > 1 else fresh_directory(
-            args.logdir or Path("runs") / config.task / grid_name(varied))
-        # A finished grid (every run's summary, and the table) resumed is left as it is.
+        folder = args.logdir if args.resume else sweep.leaders(fresh_directory(  # rank 0 names it for all
+            args.logdir or Path("runs") / config.task / grid_name(varied)))
+        if sweep.is_leader and not args.resume:
+            write_grid_file(folder, config, varied)
+        folders = {id(run_config): folder / name for (_, run_config), name in zip(runs, names)}
+        # A finished grid (every run's summary at these epochs, and the table) resumed is left as it is.
         finished = args.resume and (folder / "table.md").is_file() and all(
-            (folder / name / "summary.json").is_file() for name in names)
+            finished_at(folders[id(run_config)], config.epochs) for _, run_config in runs)
         mine = []
         for population in populations(sweep.share(runs), args.population):
             configs = [run_config for _, run_config in population]
-            logdirs = [folder / run_name(run_config) for run_config in configs]
+            logdirs = [folders[id(run_config)] for run_config in configs]
             resume = [args.resume and continues(logdir, in_grid=True) for logdir in logdirs]
+            compilations = kernel_compilations()
             summaries = fit_population(configs, task, logdirs, progress=not args.no_progress, resume=resume)
-            for (settings, _), summary, logdir in zip(population, summaries, logdirs):
-                report(summary, logdir)
+            compiled = kernel_compilations() > compilations
+            for (settings, run_config), summary, logdir in zip(population, summaries, logdirs):
+                report(summary, logdir, compiled)
                 if not finished:
-                    write_grid_session(logdir, varied, settings, summary)
+                    write_outputs_picture(run_config, task, logdir)
+                    write_grid_session(logdir, varied, settings)
                 mine.append(run_result(label_of(settings), logdir))
         results = sweep.gather(mine)
         sweep.close()
@@ -453,26 +521,26 @@ def _main(argv=None) -> int:
             if finished:
                 picture, table = folder / "comparison.png", folder / "table.md"
             else:
-                write_grid_experiment(folder, varied)
+                write_grid_experiment(folders[id(runs[0][1])], varied)
                 picture, table = write_report(results, folder, f"{config.task}: {', '.join(varied)}")
             print(read_text(table))
             print(f"grid in {folder}/: {picture.name}, {table.name}; "
                   f"curves: tensorboard --logdir {folder}")
         return 0
     except TrainingInterrupted as stop:
-        print(f"train.py: interrupted at epoch {stop.epoch}; resume with: {resume_command(argv, folder)} "
+        print(f"{PROGRAM}: interrupted at epoch {stop.epoch}; resume with: {resume_command(argv, folder)} "
               f"(continues from epoch {stop.checkpoint_epoch})", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
         if folder is not None and folder.is_dir() and any(folder.iterdir()):
-            print(f"train.py: interrupted; resume with: {resume_command(argv, folder)}", file=sys.stderr)
+            print(f"{PROGRAM}: interrupted; resume with: {resume_command(argv, folder)}", file=sys.stderr)
         else:
-            print("train.py: interrupted before training began; nothing to resume", file=sys.stderr)
+            print(f"{PROGRAM}: interrupted before training began; nothing to resume", file=sys.stderr)
         return 130
     except (ValueError, TypeError, FolderInUse, OSError) as error:  # CheckpointError is a ValueError
-        return error_exit("train.py", error, folder)
+        return error_exit(PROGRAM, error, folder)
     except MemoryError:
-        print("train.py: error: out of memory; use a smaller --hidden, --population or a larger --dt",
+        print(f"{PROGRAM}: error: out of memory; use a smaller --hidden, --population or a larger --dt",
               file=sys.stderr)
         return 2
 
