@@ -86,8 +86,10 @@ def _train_both_ways(configs, task, tmp_path, threads=1):
 
 @pytest.mark.parametrize("update", ["epoch", "pattern"])
 def test_the_fused_epoch_trains_bitwise_as_the_general_path(update, tmp_path):
-    configs = [dataclasses.replace(config, update=update) for config in COVERED]
-    task = _with_initial_outputs(figure8_task()) if update == "pattern" else figure8_task()
+    # dt = 0.3 (not a power of 2): a = dt / τ is (1 / τ) · dt, as torch computes a scalar / tensor
+    configs = [dataclasses.replace(config, update=update, dt=0.3, tau_min=0.5) for config in COVERED]
+    task = figure8_task(dt=0.3)
+    task = _with_initial_outputs(task) if update == "pattern" else task
     fused, general = _train_both_ways(configs, task, tmp_path)
     for k in range(len(configs)):
         assert_same_run(fused[k], general[k])

@@ -165,10 +165,10 @@ def _epoch_network(weight, tau, input_tau, connectivity, weight_first, weight_se
         for r in range(n):
             for c in range(n):
                 effective_t[c, r] = effective[r, c]
-        for i in range(n_input):
-            a[i] = dt / input_tau[i]
+        for i in range(n_input):  # a = dt / τ as torch's scalar / tensor computes it: (1 / τ) · dt
+            a[i] = (real(1.0) / input_tau[i]) * dt
         for r in range(rows):
-            a[n_input + r] = dt / tau[r]
+            a[n_input + r] = (real(1.0) / tau[r]) * dt
         states[0] = 0.0
         if has_initial:
             for b in range(batch):
