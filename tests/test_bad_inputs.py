@@ -773,7 +773,7 @@ def test_finetune_takes_its_folders_lock(tmp_path, monkeypatch):
 
     seen = []
 
-    def run(objective, generations, sigma, seed, population, out, settings, payload):
+    def run(objective, generations, sigma, seed, population, out, settings, payload, **options):
         with pytest.raises(FolderInUse):
             FolderLock(out)
         seen.append(out)
