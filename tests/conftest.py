@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from leakyrnn import kernels
+
 # The walking data the tests record is cached in the system's temporary folder (one per user, kept
 # between sessions: recording it takes minutes), never in the user's ~/.cache; CI sets its own.
 os.environ.setdefault("LEAKYRNN_CACHE", str(Path(tempfile.gettempdir()) / f"leakyrnn-tests-{getpass.getuser()}"))
@@ -41,3 +42,10 @@ def kernel(request):
     previous = kernels.set_enabled(request.param)
     yield request.param
     kernels.set_enabled(previous)
+
+
+@pytest.fixture(autouse=True)
+def seeded_torch():
+    """Each test starts from the same state of torch's global generator: its draws are the same in any
+    order of tests, and in whichever worker of a split suite (pytest -n) runs it."""
+    torch.manual_seed(0)

@@ -119,7 +119,8 @@ def test_fused_backward_matches_torch(name, scale, threshold, seed, errors):
     problem = _problem(seed, n_input=1)
     n = problem[0].shape[0]
     output_start = 0 if errors == "all states" else n - 1 - seed % 2
-    grad_final = torch.randn(problem[3].shape, dtype=problem[3].dtype) if "final" in errors else None
+    grad_final = (torch.randn(problem[3].shape, dtype=problem[3].dtype, generator=torch.Generator().manual_seed(seed))
+                  if "final" in errors else None)  # its own seed: the same draw in any order of tests
     grad_states = problem[5] * (0 if errors == "final" else 1)
     fused = _gradients(*problem[:5], activation, threshold, grad_states, output_start, grad_final)
     with kernels.disabled():

@@ -418,7 +418,7 @@ def test_sigterm_stops_with_the_resume_line_and_143(tmp_path):
         assert time.monotonic() < deadline, "no checkpoint within 2 minutes"
         time.sleep(0.05)
     victim.send_signal(signal.SIGTERM)
-    assert victim.wait(timeout=60) == 143
+    assert victim.wait(timeout=300) == 143  # a cold numba cache compiles for minutes on a loaded machine
     err = victim.stderr.read()
     assert err.startswith("train.py: interrupted at epoch") and f"--logdir {logdir} --resume" in err, err
 
