@@ -92,7 +92,8 @@ UPDATES = ("epoch", "pattern")  # one step per epoch on the whole set, or one pe
 COST_PATTERNS = ("mean", "sum")  # the trained cost over a step's patterns (docs/figure8.md#readings)
 COST_TIMES = ("dt", "steps", "mean")  # each pattern's cost over its time steps (docs/figure8.md#readings)
 DROPOUT_EVALUATIONS = ("scaled", "full")  # docs/model.md#dropout
-EARLIER_DEFAULTS = {"dropout_eval": "full"}  # how runs whose config lacks a field were trained
+# How a dropout run whose config lacks a field was trained (scored); a run without dropout is scored alike either way.
+EARLIER_DROPOUT_DEFAULTS = {"dropout_eval": "full"}
 WEIGHT_LIMIT = 1e12  # |W| or |τ| beyond this is divergence (rule 2): healthy figure-8 runs stay below 100
 CHECKPOINT_KEYS = ("config", "model", "optimizer", "epoch", "elapsed_s", "best", "best_model", "diverged")
 OBJECTIVES = {"mse": pattern_errors, "xent": pattern_cross_entropies}  # what each loss trains on
@@ -188,9 +189,11 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
         """The config of a summary or checkpoint; a field it lacks (written before the field existed)
-        takes the value that reproduces how that run was trained (:data:`EARLIER_DEFAULTS`)."""
+        takes the value that reproduces how that run was trained (:data:`EARLIER_DROPOUT_DEFAULTS` for a
+        dropout run; the field's default otherwise)."""
         known = {f.name for f in fields(cls)}
-        return cls(**{**EARLIER_DEFAULTS, **{k: v for k, v in values.items() if k in known}})
+        earlier = EARLIER_DROPOUT_DEFAULTS if values.get("dropout", "none") != "none" else {}
+        return cls(**{**earlier, **{k: v for k, v in values.items() if k in known}})
 
 
 BIPED_DT = 0.01  # the chapter-4 network runs at the 100 Hz of its data

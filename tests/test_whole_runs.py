@@ -146,5 +146,7 @@ def test_runs_written_before_a_setting_existed_keep_how_they_were_trained(tmp_pa
     del summary["config"]["dropout_eval"]  # as a summary written before the field existed
     assert TrainConfig.from_dict(summary["config"]).dropout_eval == "full"
     assert TrainConfig().dropout_eval == "scaled"
+    plain = {key: value for key, value in summary["config"].items() if key != "dropout_eval"}
+    assert TrainConfig.from_dict({**plain, "dropout": "none"}) == TrainConfig(**{**plain, "dropout": "none"})
     with open(tmp_path / "old" / "curves.csv") as file:
         assert next(csv.reader(file)) == ["epoch", "train_error", "test_error"]
