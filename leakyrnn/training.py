@@ -92,6 +92,7 @@ UPDATES = ("epoch", "pattern")  # one step per epoch on the whole set, or one pe
 COST_PATTERNS = ("mean", "sum")  # the trained cost over a step's patterns (docs/figure8.md#readings)
 COST_TIMES = ("dt", "steps", "mean")  # each pattern's cost over its time steps (docs/figure8.md#readings)
 DROPOUT_EVALUATIONS = ("scaled", "full")  # docs/model.md#dropout
+RESUMABLE_CHANGES = ("epochs", "early_stop")  # what a resume may change: when a run ends, not how it trains
 # How a dropout run whose config lacks a field was trained (scored); a run without dropout is scored alike either way.
 EARLIER_DROPOUT_DEFAULTS = {"dropout_eval": "full"}
 WEIGHT_LIMIT = 1e12  # |W| or |τ| beyond this is divergence (rule 2): healthy figure-8 runs stay below 100
@@ -485,7 +486,7 @@ class Run:
         try:  # the epochs may differ (a run carried on further), and early stop (it decides when a run ends)
             saved = asdict(TrainConfig.from_dict(state["config"]))
             differ = [name for name, value in asdict(config).items()
-                      if name not in ("epochs", "early_stop") and saved[name] != value]
+                      if name not in RESUMABLE_CHANGES and saved[name] != value]
         except (TypeError, ValueError):
             differ = ["its configuration, which this version does not read"]
         if differ:

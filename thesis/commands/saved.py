@@ -12,10 +12,9 @@ from pathlib import Path
 
 from leakyrnn.checkpoint import CheckpointError, load_checkpoint, write_json
 from thesis.cli import format_value
-from leakyrnn.training import TrainConfig, parse_dropout
+from leakyrnn.training import RESUMABLE_CHANGES, TrainConfig, parse_dropout
 
 GRID_FILE = "grid.json"
-EXTENDABLE = ("epochs",)  # what a resume may change
 
 
 def write_grid_file(folder: Path, base: TrainConfig, varied: dict[str, list]) -> None:
@@ -60,14 +59,14 @@ def adopt(folder: Path, given: dict, base: TrainConfig, varied: dict[str, list])
     wrong = []
     for name, value in given.items():
         values, saved = value if isinstance(value, list) else [value], varied.get(name, [getattr(base, name)])
-        if name not in EXTENDABLE and (len(values) != len(saved) or not all(map(_same, [name] * len(saved),
+        if name not in RESUMABLE_CHANGES and (len(values) != len(saved) or not all(map(_same, [name] * len(saved),
                                                                                 values, saved))):
             wrong.append(f"--{name.replace('_', '-')} {','.join(map(format_value, values))} "
                          f"(it was made with {','.join(map(format_value, saved))})")
     if wrong:
         raise ValueError(f"--resume: {'; '.join(wrong)} contradicts {folder}; leave it out: --resume "
                          f"--logdir {folder} alone takes every setting from the folder (--epochs may extend it)")
-    return replace(base, **{name: given[name] for name in EXTENDABLE if name in given})
+    return replace(base, **{name: given[name] for name in RESUMABLE_CHANGES if name in given})
 
 
 def existing_names(folder: Path, configs: list[TrainConfig]) -> dict[int, str]:
@@ -78,6 +77,6 @@ def existing_names(folder: Path, configs: list[TrainConfig]) -> dict[int, str]:
     for k, config in enumerate(configs):
         for saved, name in held:
             if all(getattr(saved, f.name) == getattr(config, f.name) for f in fields(TrainConfig)
-                   if f.name not in EXTENDABLE):
+                   if f.name not in RESUMABLE_CHANGES):
                 found[k] = name
     return found
