@@ -9,7 +9,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from thesis.commands import train  # noqa: E402
-from thesis import report  # noqa: E402
+from thesis import claims, report  # noqa: E402
 from thesis.studies import STUDIES  # noqa: E402
 
 
@@ -114,3 +114,16 @@ def test_an_out_that_is_a_folder_is_one_line(runs_dir, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err == (f"report: error: cannot write --out: {tmp_path / 'taken.md'} is a folder, not a regular file "
                    f"(choose another path)\n"), err
+
+
+def test_each_claim_that_does_not_agree_gets_its_cause():
+    verdict = lambda held, failed, stopped=0, reached=20000: claims.Verdict("x", held, failed, 4, "", stopped,  # noqa: E731
+                                                                            reached)
+    assert report.cause(verdict(4, 0), None, "") == ""
+    assert report.cause(verdict(0, 4), verdict(3, 1), "B", 20000).startswith("reading: agrees under B")
+    assert report.cause(verdict(0, 4, stopped=2), None, "", 20000).startswith("stopped runs: in 2 of 4 seeds")
+    assert report.cause(verdict(0, 4, reached=5000), None, "", 20000) == \
+        "short runs: judged at epoch 5000 of the thesis's 20000"
+    assert report.cause(verdict(1, 3), None, "", 20000).startswith("round-off: the seeds split, 1 hold and 3 fail")
+    assert report.cause(verdict(0, 1), None, "", 20000).startswith("open: 3 of 4 seeds")
+    assert report.cause(verdict(0, 4), verdict(0, 4), "B", 20000).startswith("genuine: it fails in 4 of 4 seeds")

@@ -38,6 +38,7 @@ class Verdict:
     seeds: int  # seeds judged (the rest of them inconclusive)
     ours: str  # the numbers behind it, in a line
     stopped: int = 0  # seeds where a run it compares was stopped early by the divergence rules
+    reached: float = 0  # the epochs the runs it compares reached (the least of them)
 
     @property
     def outcome(self) -> str:
@@ -211,8 +212,9 @@ def judge(claim: str, test, groups, ours: str, level: float | None = None) -> Ve
     seeds = sorted(set.intersection(*(set(r) for r in runs)), key=str)
     outcomes = [test(*seed_curves([r[seed] for r in runs], level)) for seed in seeds]
     stopped = sum(any(stopped_early(r[seed]) for r in runs) for seed in seeds)
+    reached = min((last_epoch(r[seed]) for r in runs for seed in seeds if not stopped_early(r[seed])), default=0)
     return Verdict(claim, sum(o is True for o in outcomes), sum(o is False for o in outcomes), len(seeds), ours,
-                   stopped)
+                   stopped, reached)
 
 
 def stopped_early(run) -> bool:

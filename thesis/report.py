@@ -333,10 +333,10 @@ def study_section(study: Study, study_dir: Path, picture_dir: Path, doc_dir: Pat
     return "\n".join(lines), judged
 
 
-def cause(verdict: Verdict, other: Verdict | None, other_label: str) -> str:
+def cause(verdict: Verdict, other: Verdict | None, other_label: str, epochs: int = 0) -> str:
     """Why a claim differs or is inconclusive, in a line with its evidence (docs/judging.md#causes):
-    the reading (its verdict changes under the other one), round-off (the seeds split), an open
-    comparison (inconclusive seeds), or genuine."""
+    the reading (its verdict changes under the other one), runs stopped early or shorter than the
+    thesis's ``epochs``, round-off (the seeds split), an open comparison (inconclusive seeds), or genuine."""
     if verdict.agrees:
         return ""
     if other is not None and other.outcome != verdict.outcome:
@@ -344,6 +344,8 @@ def cause(verdict: Verdict, other: Verdict | None, other_label: str) -> str:
     if verdict.stopped:
         return (f"stopped runs: in {verdict.stopped} of {verdict.seeds} seeds a run it compares was stopped "
                 "early by the divergence rules (whole runs: --early-stop off)")
+    if verdict.reached < epochs:
+        return f"short runs: judged at epoch {verdict.reached:g} of the thesis's {epochs}"
     if verdict.held and verdict.failed:
         return f"round-off: the seeds split, {verdict.held} hold and {verdict.failed} fail"
     open_ = verdict.seeds - verdict.held - verdict.failed
@@ -370,7 +372,7 @@ def summary_table(judged: dict[Study, list[Verdict] | str], others: dict[Study, 
             other = theirs[k] if theirs else None
             beside = (f" {other.outcome} ({other.count}) |" if other else " not run |") if others else ""
             rows.append(f"| {study.source} | {v.claim} | {v.ours} | {v.outcome} ({v.count}) |{beside} "
-                        f"{cause(v, other, other_label)} |")
+                        f"{cause(v, other, other_label, study.epochs)} |")
     return "\n".join(rows)
 
 
