@@ -8,7 +8,8 @@ Each reading (dt, --cost-patterns, --cost-time) trains Figure 3.3's five c over 
 trains (its whole curve is stable, docs/judging.md#curves, and it ends below half its untrained
 error) or c = 10 is unstable.  Readings rank by matching cells, then by the mean of final / untrained
 error over the matching trainable cells (lower first), then by the larger dt.  A reading whose runs
-have not all reached 5000 epochs is listed with the epoch they reached and ranked after the finished.
+are still training is listed with the epoch they reached and ranked after the finished (a run
+that ended on a non-finite value is finished: it blew up).
 """
 
 from __future__ import annotations
@@ -66,7 +67,9 @@ def readings(folders: list[Path]) -> dict[tuple, list]:
 def table(folders: list[Path]) -> str:
     rows = []
     for (dt, patterns, time), runs in readings(folders).items():
-        reached = min(int(run.summary.get("epochs_run") or 0) for run in runs)
+        # the epoch the runs still training have reached (a run that ended on a non-finite value is done)
+        reached = min((int(run.summary.get("epochs_run") or 0) for run in runs if run.summary.get("in_progress")),
+                      default=EPOCHS)
         cells = {(run.config["lr"], run.config["seed"]): run for run in runs}
         matched = [key for key, run in cells.items() if matches(run)]
         trained = [curve_of(cells[key]).errors[-1] / curve_of(cells[key]).untrained for key in matched

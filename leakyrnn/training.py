@@ -209,7 +209,9 @@ CHAPTER4_SECONDS = 5.0
 # The figure 8's readings of what the thesis leaves open (docs/figure8.md#readings): the time step, the τ floor
 # and the scale of the trained cost.  DEFAULT_READING is train.py's; the others are named alternatives
 # (``train.py --reading NAME``).
-FIGURE8_READINGS = {"dt1": {"dt": 1.0, "tau_min": 1.0, "cost_patterns": "mean", "cost_time": "dt"}}
+FIGURE8_READINGS = {"dt1": {"dt": 1.0, "tau_min": 1.0, "cost_patterns": "mean", "cost_time": "dt"},
+                    "dt0.5-sum-mean": {"dt": 0.5, "tau_min": 0.05, "cost_patterns": "sum", "cost_time": "mean"},
+                    "dt0.5-mean-dt": {"dt": 0.5, "tau_min": 0.05, "cost_patterns": "mean", "cost_time": "dt"}}
 DEFAULT_READING = "dt1"
 TASK_DEFAULTS = {"figure8": FIGURE8_READINGS[DEFAULT_READING], "figure8_single": FIGURE8_READINGS[DEFAULT_READING],
                  "biped": {"dt": BIPED_DT, "hidden": 10, "activation": "relu", "lr": 0.01,
