@@ -23,7 +23,7 @@ import math
 import statistics
 from dataclasses import dataclass
 
-from leakyrnn.curve_verdict import LEVEL, Curve, blew_up, oscillates, rose, unstable
+from leakyrnn.curve_verdict import LEVEL, Curve, blew_up, oscillates, rose, unstable, verdict
 
 FASTER = 0.9  # accelerates: reaches the level in under this fraction of the other's epochs
 IMPROVES = 0.98  # improves on: lower than this times the other error
@@ -235,9 +235,7 @@ def verdicts_of(group) -> str:
     """How the group's runs end by their whole curves: 'blew up 2, stable 2'."""
     counts: dict[str, int] = {}
     for run in group.runs:
-        curve = curve_of(run)
-        word = ("blew up" if blew_up(curve) else "rose" if rose(curve) else "oscillates" if oscillates(curve)
-                else "stable")
+        word = verdict(curve_of(run))
         counts[word] = counts.get(word, 0) + 1
     return ", ".join(f"{word} {count}" for word, count in counts.items())
 
